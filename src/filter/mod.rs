@@ -1,0 +1,36 @@
+//! The additive-noise unscented Kalman filter of SPEC §4 (Wan & van der Merwe), generic over the
+//! state size N and the measurement size M with fixed-size nalgebra types, plus the unscented
+//! Rauch–Tung–Striebel smoother (Särkkä 2008). It knows nothing about electrodes: a [`System`]
+//! gives it f, h, the physical domain and which states are angles.
+
+pub mod sigma;
+pub mod smoother;
+pub mod ukf;
+
+pub use sigma::{SigmaPoints, SigmaWeights};
+pub use smoother::{SmootherStep, rts_smooth};
+pub use ukf::{FilterError, Innovation, Prediction, Ukf};
+
+use nalgebra::SVector;
+
+/// A state-space model for the filter: x_{k+1} = f(x_k, u_k, Δt_k) + w, z_k = h(x_k) + v.
+pub trait System<const N: usize, const M: usize> {
+    /// The control u_k applied between rows.
+    type Control: Copy;
+
+    /// Process model f over Δt.
+    fn propagate(&self, x: &SVector<f64, N>, u: &Self::Control, dt: f64) -> SVector<f64, N>;
+
+    /// Measurement model h; `None` where it cannot be evaluated.
+    fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>>;
+
+    /// Projects `x` onto the physical domain in place; `true` if it moved.
+    fn project(&self, _x: &mut SVector<f64, N>) -> bool {
+        false
+    }
+
+    /// Whether state component `i` is an angle, whose residuals and means wrap to (−π, π].
+    fn is_angle(&self, _i: usize) -> bool {
+        false
+    }
+}

@@ -1,0 +1,264 @@
+//! One UKF over a [`System`]: `update` with a measurement (sigma points drawn from the predicted
+//! x̄, P̄) and `predict` with a control (sigma points drawn from the posterior), exactly in the
+//! order of SPEC §4. Everything lives on the stack: a step allocates nothing.
+
+use super::System;
+use super::sigma::{SigmaPoints, SigmaWeights};
+use crate::model::wrap_angle;
+use nalgebra::{SMatrix, SVector};
+
+/// Why the filter could not go on.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FilterError {
+    /// A covariance stayed indefinite after symmetrising and adding jitter.
+    #[error("the {0} covariance is not positive definite, even after repair")]
+    NotPositiveDefinite(&'static str),
+    /// A number became NaN or infinite.
+    #[error("the {0} is not finite")]
+    NonFinite(&'static str),
+    /// h could not be evaluated at a sigma point.
+    #[error("the measurement model cannot be evaluated at a sigma point")]
+    MeasurementUndefined,
+}
+
+/// The measurement prediction of an update: ẑ, S and the NIS (z − ẑ)ᵀ S⁻¹ (z − ẑ).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Innovation<const M: usize> {
+    /// ẑ = Σ Wm Z_i.
+    pub predicted: SVector<f64, M>,
+    /// S = Σ Wc (Z − ẑ)(Z − ẑ)ᵀ + Rm.
+    pub covariance: SMatrix<f64, M, M>,
+    /// Normalised innovation squared; `None` for a missing measurement.
+    pub nis: Option<f64>,
+}
+
+/// The result of a prediction, kept for the smoother: x̄_{k+1}, P̄_{k+1} and the cross-covariance
+/// D_{k+1} = Σ Wc (χ_i − x_k)(f(χ_i) − x̄_{k+1})ᵀ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction<const N: usize> {
+    /// x̄_{k+1}.
+    pub x: SVector<f64, N>,
+    /// P̄_{k+1}.
+    pub p: SMatrix<f64, N, N>,
+    /// D_{k+1}.
+    pub cross: SMatrix<f64, N, N>,
+}
+
+/// The additive-noise UKF state: the estimate x with covariance P, the sigma weights, the
+/// measurement noise Rm and counters of projections and covariance repairs.
+#[derive(Debug, Clone)]
+pub struct Ukf<const N: usize, const M: usize> {
+    /// State estimate.
+    pub x: SVector<f64, N>,
+    /// Its covariance P.
+    pub p: SMatrix<f64, N, N>,
+    /// Sigma-point weights.
+    pub weights: SigmaWeights,
+    /// Measurement noise covariance Rm.
+    pub rm: SMatrix<f64, M, M>,
+    /// How many sigma points and means were projected onto the physical domain.
+    pub projections: u64,
+    /// How many times a covariance was repaired.
+    pub repairs: u64,
+}
+
+/// c + W Σ_i wrap?(X_i − c) over the ±i columns, the weighted mean written relative to the
+/// centre point: equal to Σ W X when ΣW = 1, free of cancellation for small α, and circular for
+/// angle rows.
+fn mean_about_center<const D: usize, const N: usize>(
+    w: &SigmaWeights,
+    center: &SVector<f64, D>,
+    plus: &SMatrix<f64, D, N>,
+    minus: &SMatrix<f64, D, N>,
+    is_angle: impl Fn(usize) -> bool,
+) -> SVector<f64, D> {
+    SVector::from_fn(|r, _| {
+        let c = center[r];
+        let mut sum = 0.0;
+        for i in 0..N {
+            let (dp, dm) = (plus[(r, i)] - c, minus[(r, i)] - c);
+            sum += if is_angle(r) { wrap_angle(dp) + wrap_angle(dm) } else { dp + dm };
+        }
+        let mean = c + w.wi * sum;
+        if is_angle(r) { wrap_angle(mean) } else { mean }
+    })
+}
+
+/// Deviations X − mean of the centre and of the ±i columns, angle rows wrapped.
+#[allow(clippy::type_complexity)]
+fn deviations<const D: usize, const N: usize>(
+    mean: &SVector<f64, D>,
+    center: &SVector<f64, D>,
+    plus: &SMatrix<f64, D, N>,
+    minus: &SMatrix<f64, D, N>,
+    is_angle: impl Fn(usize) -> bool,
+) -> (SVector<f64, D>, SMatrix<f64, D, N>, SMatrix<f64, D, N>) {
+    let wrap = |r: usize, v: f64| if is_angle(r) { wrap_angle(v) } else { v };
+    let d0 = SVector::from_fn(|r, _| wrap(r, center[r] - mean[r]));
+    let dp = SMatrix::from_fn(|r, i| wrap(r, plus[(r, i)] - mean[r]));
+    let dm = SMatrix::from_fn(|r, i| wrap(r, minus[(r, i)] - mean[r]));
+    (d0, dp, dm)
+}
+
+/// Σ Wc d dᵀ over the sigma points.
+fn weighted_covariance<const D: usize, const N: usize>(
+    w: &SigmaWeights,
+    d0: &SVector<f64, D>,
+    dp: &SMatrix<f64, D, N>,
+    dm: &SMatrix<f64, D, N>,
+) -> SMatrix<f64, D, D> {
+    d0 * d0.transpose() * w.wc0 + (dp * dp.transpose() + dm * dm.transpose()) * w.wi
+}
+
+fn symmetrize<const N: usize>(p: &mut SMatrix<f64, N, N>) {
+    *p = (*p + p.transpose()) * 0.5;
+}
+
+fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
+    m.iter().all(|v| v.is_finite())
+}
+
+impl<const N: usize, const M: usize> Ukf<N, M> {
+    /// A filter starting at x₀ with covariance P₀.
+    pub fn new(x0: SVector<f64, N>, p0: SMatrix<f64, N, N>, weights: SigmaWeights, rm: SMatrix<f64, M, M>) -> Self {
+        Self { x: x0, p: p0, weights, rm, projections: 0, repairs: 0 }
+    }
+
+    /// The lower Cholesky factor of P. A P that is not positive definite is symmetrised and given
+    /// growing diagonal jitter (10⁻¹² to 10⁻¹ of its mean variance); the repaired P replaces it.
+    fn factor(&mut self, which: &'static str) -> Result<SMatrix<f64, N, N>, FilterError> {
+        if !all_finite(&self.p) {
+            return Err(FilterError::NonFinite(which));
+        }
+        if let Some(cholesky) = self.p.cholesky() {
+            return Ok(cholesky.l());
+        }
+        let mut symmetric = self.p;
+        symmetrize(&mut symmetric);
+        let scale = (symmetric.trace() / N as f64).abs().max(f64::MIN_POSITIVE);
+        let mut jitter = 1e-12 * scale;
+        for _ in 0..12 {
+            let mut trial = symmetric;
+            for i in 0..N {
+                trial[(i, i)] += jitter;
+            }
+            if let Some(cholesky) = trial.cholesky() {
+                self.p = trial;
+                self.repairs += 1;
+                return Ok(cholesky.l());
+            }
+            jitter *= 10.0;
+        }
+        Err(FilterError::NotPositiveDefinite(which))
+    }
+
+    fn projected<S: System<N, M>>(&mut self, system: &S, x: &SVector<f64, N>) -> SVector<f64, N> {
+        let mut copy = *x;
+        if system.project(&mut copy) {
+            self.projections += 1;
+        }
+        copy
+    }
+
+    /// Draws sigma points from (x, P) and evaluates Z_i = h(proj(χ_i)).
+    #[allow(clippy::type_complexity)]
+    fn observe_sigma<S: System<N, M>>(
+        &mut self,
+        system: &S,
+        which: &'static str,
+    ) -> Result<(SigmaPoints<N>, SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>), FilterError> {
+        let l = self.factor(which)?;
+        let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
+        let observe = |ukf: &mut Self, x: &SVector<f64, N>| {
+            let p = ukf.projected(system, x);
+            system.observe(&p).filter(all_finite).ok_or(FilterError::MeasurementUndefined)
+        };
+        let z0 = observe(self, &sigma.center)?;
+        let mut zp = SMatrix::<f64, M, N>::zeros();
+        let mut zm = SMatrix::<f64, M, N>::zeros();
+        for i in 0..N {
+            zp.set_column(i, &observe(self, &sigma.plus.column(i).into_owned())?);
+            zm.set_column(i, &observe(self, &sigma.minus.column(i).into_owned())?);
+        }
+        Ok((sigma, z0, zp, zm))
+    }
+
+    /// ẑ and S at the current (predicted) estimate, without a measurement: a missing row.
+    pub fn predict_measurement<S: System<N, M>>(&mut self, system: &S) -> Result<Innovation<M>, FilterError> {
+        let (_, z0, zp, zm) = self.observe_sigma(system, "predicted")?;
+        let w = self.weights;
+        let zhat = mean_about_center(&w, &z0, &zp, &zm, |_| false);
+        let (d0, dp, dm) = deviations(&zhat, &z0, &zp, &zm, |_| false);
+        let s = weighted_covariance(&w, &d0, &dp, &dm) + self.rm;
+        Ok(Innovation { predicted: zhat, covariance: s, nis: None })
+    }
+
+    /// Measurement update with z (SPEC §4): K = C S⁻¹, x = x̄ + K(z − ẑ), P = P̄ − K S Kᵀ, and
+    /// the posterior mean projected onto the physical domain.
+    pub fn update<S: System<N, M>>(&mut self, system: &S, z: &SVector<f64, M>) -> Result<Innovation<M>, FilterError> {
+        let (sigma, z0, zp, zm) = self.observe_sigma(system, "predicted")?;
+        let w = self.weights;
+        let zhat = mean_about_center(&w, &z0, &zp, &zm, |_| false);
+        let (d0, dp, dm) = deviations(&zhat, &z0, &zp, &zm, |_| false);
+        let s = weighted_covariance(&w, &d0, &dp, &dm) + self.rm;
+        // C = Σ Wc (χ_i − x̄)(Z_i − ẑ)ᵀ; χ_{±i} − x̄ = ±γL_i and the centre term vanishes.
+        let c = sigma.offsets * (dp - dm).transpose() * w.wi;
+        let cholesky = s.cholesky().ok_or(FilterError::NotPositiveDefinite("innovation"))?;
+        let gain = cholesky.solve(&c.transpose()).transpose();
+        let innovation = z - zhat;
+        let nis = innovation.dot(&cholesky.solve(&innovation));
+        let mut x = self.x + gain * innovation;
+        for i in 0..N {
+            if system.is_angle(i) {
+                x[i] = wrap_angle(x[i]);
+            }
+        }
+        if system.project(&mut x) {
+            self.projections += 1;
+        }
+        let mut p = self.p - gain * s * gain.transpose();
+        symmetrize(&mut p);
+        if !all_finite(&x) || !all_finite(&p) || !nis.is_finite() {
+            return Err(FilterError::NonFinite("posterior"));
+        }
+        self.x = x;
+        self.p = p;
+        Ok(Innovation { predicted: zhat, covariance: s, nis: Some(nis) })
+    }
+
+    /// Time update with control u over Δt: x̄ = Σ Wm f(proj(χ_i)), P̄ = Σ Wc (·)(·)ᵀ + diag(q²) Δt.
+    pub fn predict<S: System<N, M>>(
+        &mut self,
+        system: &S,
+        control: &S::Control,
+        dt: f64,
+        process_sd: &SVector<f64, N>,
+    ) -> Result<Prediction<N>, FilterError> {
+        let l = self.factor("posterior")?;
+        let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
+        let propagate = |ukf: &mut Self, x: &SVector<f64, N>| system.propagate(&ukf.projected(system, x), control, dt);
+        let x0 = propagate(self, &sigma.center);
+        let mut xp = SMatrix::<f64, N, N>::zeros();
+        let mut xm = SMatrix::<f64, N, N>::zeros();
+        for i in 0..N {
+            xp.set_column(i, &propagate(self, &sigma.plus.column(i).into_owned()));
+            xm.set_column(i, &propagate(self, &sigma.minus.column(i).into_owned()));
+        }
+        let w = self.weights;
+        let angle = |i| system.is_angle(i);
+        let x_pred = mean_about_center(&w, &x0, &xp, &xm, angle);
+        let (d0, dp, dm) = deviations(&x_pred, &x0, &xp, &xm, angle);
+        let mut p_pred = weighted_covariance(&w, &d0, &dp, &dm);
+        for i in 0..N {
+            p_pred[(i, i)] += process_sd[i] * process_sd[i] * dt;
+        }
+        symmetrize(&mut p_pred);
+        if !all_finite(&x_pred) || !all_finite(&p_pred) {
+            return Err(FilterError::NonFinite("prediction"));
+        }
+        let cross = sigma.offsets * (dp - dm).transpose() * w.wi;
+        self.x = x_pred;
+        self.p = p_pred;
+        Ok(Prediction { x: x_pred, p: p_pred, cross })
+    }
+}

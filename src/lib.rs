@@ -1,0 +1,20 @@
+//! elocate: offline reconstruction of small objects (and walls) from active electrolocation
+//! recordings with an unscented Kalman filter, after Lebastard et al., *Localization of small
+//! objects with electric sense based on Kalman filter*.
+
+#[macro_use]
+pub mod dispatch;
+pub mod compare;
+pub mod error;
+pub mod experiment;
+pub mod filter;
+pub mod model;
+pub mod output;
+pub mod pipeline;
+pub mod run;
+pub mod scenario;
+pub mod scene;
+pub mod simulate;
+pub mod sweep;
+
+pub use error::{Error, InputError, Location};

@@ -1,0 +1,131 @@
+//! The kernel terms of SPEC §2 (free space A, multipole sphere S, wall and corner images W),
+//! each reduced at once to its contribution to the m×m resistance matrix
+//! R_ab = K_00 − K_a0 − K_0b + K_ab. The reduction is linear, so the terms add in R as they do in K.
+
+use super::geometry::{Corner, Electrode, ObjectConductivity, Probe, Sphere};
+use nalgebra::{SMatrix, Vector2};
+use std::f64::consts::PI;
+
+/// Reduces a symmetric kernel given pairwise, `pair(e_i, e_j, i == j)`, to
+/// R_ab = K_00 − K_a0 − K_0b + K_ab over the per-electrode data `emitter` and `receivers`.
+pub(crate) fn reduce_pairs<T: Copy, const M: usize>(
+    emitter: T,
+    receivers: &[T; M],
+    pair: impl Fn(T, T, bool) -> f64,
+) -> SMatrix<f64, M, M> {
+    let k00 = pair(emitter, emitter, true);
+    let mut k0 = [0.0; M];
+    for (k, receiver) in k0.iter_mut().zip(receivers) {
+        *k = pair(emitter, *receiver, false);
+    }
+    let mut r = SMatrix::<f64, M, M>::zeros();
+    for a in 0..M {
+        for b in a..M {
+            let value = k00 - k0[a] - k0[b] + pair(receivers[a], receivers[b], a == b);
+            r[(a, b)] = value;
+            r[(b, a)] = value;
+        }
+    }
+    r
+}
+
+/// Applies `f` to every electrode of the probe, keeping the emitter/receiver split.
+pub(crate) fn per_electrode<T: Copy, const M: usize>(
+    probe: &Probe<M>,
+    f: impl Fn(&Electrode) -> T,
+) -> (T, [T; M]) {
+    (f(&probe.emitter), std::array::from_fn(|a| f(&probe.receivers[a])))
+}
+
+/// Free-space term A reduced to R: K_ii = 1/(4πγ r_i), K_ij = 1/(4πγ |p_i − p_j|).
+pub fn free_space_resistance<const M: usize>(
+    probe: &Probe<M>,
+    medium_conductivity: f64,
+) -> SMatrix<f64, M, M> {
+    let (e0, es) = per_electrode(probe, |e| *e);
+    let scale = 1.0 / (4.0 * PI * medium_conductivity);
+    reduce_pairs(e0, &es, |ei, ej, same| {
+        if same { 1.0 / ei.radius } else { 1.0 / (ei.position - ej.position).norm() }
+    }) * scale
+}
+
+/// Sphere term S reduced to R with multipole coefficients `kappa[l − 1]` = κ_l, l = 1..L:
+/// K^S_ij = (1/4πγ) Σ_l κ_l a^{2l+1} P_l(û_i·û_j) / (|u_i||u_j|)^{l+1}, u_i = p_i − c.
+/// Written as (a/(|u_i||u_j|)) Σ_l κ_l s^l P_l(x) with s = a²/(|u_i||u_j|) and Bonnet's
+/// recurrence (l+1) P_{l+1} = (2l+1) x P_l − l P_{l−1}.
+pub(crate) fn sphere_resistance_with_kappa<const M: usize>(
+    probe: &Probe<M>,
+    medium_conductivity: f64,
+    sphere: &Sphere,
+    kappa: &[f64],
+) -> SMatrix<f64, M, M> {
+    let a = sphere.radius;
+    let scale = 1.0 / (4.0 * PI * medium_conductivity);
+    let (u0, us) = per_electrode(probe, |e| {
+        let u: Vector2<f64> = e.position - sphere.center;
+        let norm = u.norm();
+        (u / norm, norm)
+    });
+    if let [kappa1] = kappa {
+        // Dipole: K^S_ij = κ_1 a³ (û_i·û_j) / (|u_i|²|u_j|²).
+        let k = kappa1 * a * a * a * scale;
+        return reduce_pairs(u0, &us, |(ui, ni), (uj, nj), _| ui.dot(&uj) / (ni * ni * nj * nj)) * k;
+    }
+    reduce_pairs(u0, &us, |(ui, ni), (uj, nj), _| {
+        let x = ui.dot(&uj);
+        let rr = ni * nj;
+        let s = a * a / rr;
+        let (mut p_prev, mut p) = (1.0, x);
+        let mut s_l = s;
+        let mut sum = kappa[0] * s * x;
+        for (l, kappa_next) in kappa.iter().enumerate().skip(1) {
+            let l = l as f64;
+            let p_next = ((2.0 * l + 1.0) * x * p - l * p_prev) / (l + 1.0);
+            s_l *= s;
+            sum += kappa_next * s_l * p_next;
+            p_prev = p;
+            p = p_next;
+        }
+        a / rr * sum
+    }) * scale
+}
+
+/// Sphere term S reduced to R for a sphere of conductivity `conductivity` truncated at
+/// multipole order `order` (L ≥ 1; L = 1 is the paper's dipole).
+pub fn sphere_resistance<const M: usize>(
+    probe: &Probe<M>,
+    medium_conductivity: f64,
+    sphere: &Sphere,
+    conductivity: ObjectConductivity,
+    order: usize,
+) -> SMatrix<f64, M, M> {
+    let kappa: Vec<f64> = (1..=order.max(1))
+        .map(|l| conductivity.kappa(l, medium_conductivity))
+        .collect();
+    sphere_resistance_with_kappa(probe, medium_conductivity, sphere, &kappa)
+}
+
+/// Insulating walls by the method of images, reduced to R. With P_i = Rot(θc) p_i, the images of
+/// P_j are (2dx − X_j, Y_j), (X_j, 2dy − Y_j) and (2dx − X_j, 2dy − Y_j); each adds
+/// 1/(4πγ |P_i − P_j^image|) to K_ij.
+pub fn wall_resistance<const M: usize>(
+    probe: &Probe<M>,
+    medium_conductivity: f64,
+    corner: &Corner,
+) -> SMatrix<f64, M, M> {
+    let scale = 1.0 / (4.0 * PI * medium_conductivity);
+    // Per electrode: its corner-frame position and its offsets ξ = X − dx, η = Y − dy.
+    let (p0, ps) = per_electrode(probe, |e| {
+        let p = corner.to_corner_frame(&e.position);
+        (p.x, p.y, p.x - corner.dx, p.y - corner.dy)
+    });
+    reduce_pairs(p0, &ps, |(xi, yi, off_xi, off_yi), (xj, yj, off_xj, off_yj), _| {
+        let sx = off_xi + off_xj;
+        let sy = off_yi + off_yj;
+        let dx = xi - xj;
+        let dy = yi - yj;
+        1.0 / (sx * sx + dy * dy).sqrt()
+            + 1.0 / (dx * dx + sy * sy).sqrt()
+            + 1.0 / (sx * sx + sy * sy).sqrt()
+    }) * scale
+}

@@ -1,0 +1,89 @@
+//! The full U–I measurement model of SPEC §2: R = A + S + Wx + Wy + C and I = R⁻¹(U·1), with the
+//! free-space part and the multipole coefficients computed once per scene so that an evaluation
+//! allocates nothing.
+
+use super::geometry::{Corner, ObjectConductivity, Probe, Sphere};
+use super::kernel::{free_space_resistance, sphere_resistance_with_kappa, wall_resistance};
+use nalgebra::{SMatrix, SVector};
+
+/// Largest supported `multipole_order`.
+pub const MAX_MULTIPOLE_ORDER: usize = 64;
+
+/// Receiver currents I = R⁻¹ (U·1) of a resistance matrix R (A, collected, positive);
+/// `None` when R is not positive definite.
+pub fn currents_from_resistance<const M: usize>(
+    resistance: SMatrix<f64, M, M>,
+    voltage: f64,
+) -> Option<SVector<f64, M>> {
+    let cholesky = resistance.cholesky()?;
+    Some(cholesky.solve(&SVector::<f64, M>::repeat(voltage)))
+}
+
+/// A probe in a medium with a given object conductivity and multipole order: evaluates R and I
+/// for any sphere and corner geometry. Construction precomputes the free-space term and κ_l.
+#[derive(Debug, Clone)]
+pub struct MeasurementModel<const M: usize> {
+    /// The probe, E0 first.
+    pub probe: Probe<M>,
+    /// Water conductivity γ (S/m).
+    pub medium_conductivity: f64,
+    /// Emitter voltage U (V).
+    pub voltage: f64,
+    /// Object conductivity γs.
+    pub object_conductivity: ObjectConductivity,
+    /// Multipole order L.
+    pub order: usize,
+    kappa: [f64; MAX_MULTIPOLE_ORDER],
+    free_space: SMatrix<f64, M, M>,
+}
+
+impl<const M: usize> MeasurementModel<M> {
+    /// Builds the model; `order` is clamped to 1..=[`MAX_MULTIPOLE_ORDER`].
+    pub fn new(
+        probe: Probe<M>,
+        medium_conductivity: f64,
+        voltage: f64,
+        object_conductivity: ObjectConductivity,
+        order: usize,
+    ) -> Self {
+        let order = order.clamp(1, MAX_MULTIPOLE_ORDER);
+        let mut kappa = [0.0; MAX_MULTIPOLE_ORDER];
+        for (l, k) in kappa.iter_mut().enumerate().take(order) {
+            *k = object_conductivity.kappa(l + 1, medium_conductivity);
+        }
+        let free_space = free_space_resistance(&probe, medium_conductivity);
+        Self { probe, medium_conductivity, voltage, object_conductivity, order, kappa, free_space }
+    }
+
+    /// κ_1..κ_L.
+    pub fn kappa(&self) -> &[f64] {
+        &self.kappa[..self.order]
+    }
+
+    /// The free-space resistance matrix (no object, no walls).
+    pub fn free_space_resistance(&self) -> SMatrix<f64, M, M> {
+        self.free_space
+    }
+
+    /// R = A + S + Wx + Wy + C for an optional sphere and an optional corner.
+    pub fn resistance(&self, sphere: Option<&Sphere>, corner: Option<&Corner>) -> SMatrix<f64, M, M> {
+        let mut r = self.free_space;
+        if let Some(sphere) = sphere {
+            r += sphere_resistance_with_kappa(&self.probe, self.medium_conductivity, sphere, self.kappa());
+        }
+        if let Some(corner) = corner {
+            r += wall_resistance(&self.probe, self.medium_conductivity, corner);
+        }
+        r
+    }
+
+    /// I = R⁻¹ (U·1); `None` if R is not positive definite (a geometry far outside the model's domain).
+    pub fn currents(&self, sphere: Option<&Sphere>, corner: Option<&Corner>) -> Option<SVector<f64, M>> {
+        currents_from_resistance(self.resistance(sphere, corner), self.voltage)
+    }
+
+    /// The basal currents: no object, no walls.
+    pub fn basal_currents(&self) -> Option<SVector<f64, M>> {
+        self.currents(None, None)
+    }
+}

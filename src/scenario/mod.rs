@@ -1,0 +1,417 @@
+//! Scenario files (SPEC §5): strict parsing with spans, `--set` overrides, and validation into a
+//! [`Scenario`]. Every rule broken is an [`InputError`] naming the file, line and column.
+
+mod file;
+mod source;
+
+pub use source::ScenarioSource;
+
+use crate::error::{InputError, Location};
+use crate::model::{Corner, Electrode, ObjectConductivity, Probe, Sphere};
+use crate::scene::SceneKind;
+use file::{MeasurementSdFile, ScenarioFile, StateTable};
+use serde::Deserialize;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// Most receivers a probe may have (the filter is compiled for 1..=MAX_RECEIVERS).
+pub const MAX_RECEIVERS: usize = 8;
+
+/// Dipole-equivalent sphere radius of an insulating cube, per unit side: a = 0.6389 L, from the
+/// polarizability −1.6384 L³ (Helsing & Perfekt 2013).
+pub const CUBE_EQUIVALENT_INSULATING: f64 = 0.6389;
+/// The same for a perfectly conducting cube: a = 0.6619 L.
+pub const CUBE_EQUIVALENT_CONDUCTING: f64 = 0.6619;
+
+/// The filter's settings (SPEC §4), states in the scene's order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FilterSettings {
+    /// Initial estimate x₀.
+    pub initial: Vec<f64>,
+    /// Initial standard deviations (P₀ = diag(sd²)).
+    pub initial_sd: Vec<f64>,
+    /// Process noise q per √s (Q_k = diag(q²) Δt_k).
+    pub process_sd: Vec<f64>,
+    /// Measurement noise σ per receiver (A).
+    pub measurement_sd: Vec<f64>,
+    /// Sigma-point spread α.
+    pub alpha: f64,
+    /// Prior-knowledge parameter β.
+    pub beta: f64,
+    /// Secondary scaling κ.
+    pub kappa: f64,
+}
+
+/// One constant-control segment of a simulated path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// Duration (s).
+    pub duration: f64,
+    /// Forward speed V (m/s).
+    pub v: f64,
+    /// Yaw rate ω (rad/s).
+    pub omega: f64,
+}
+
+/// The `[simulate]` block.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulateSettings {
+    /// Row spacing Δt (s).
+    pub dt: f64,
+    /// Gaussian current noise (A).
+    pub noise_sd: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+    /// The path.
+    pub segments: Vec<Segment>,
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// The scenario file.
+    pub path: PathBuf,
+    /// Which scene.
+    pub scene: SceneKind,
+    /// The input CSV named by `data`, resolved against the scenario's folder.
+    pub data: Option<PathBuf>,
+    /// Water conductivity γ (S/m).
+    pub medium_conductivity: f64,
+    /// Emitter voltage U (V).
+    pub voltage: f64,
+    /// Electrodes, E0 first.
+    pub electrodes: Vec<Electrode>,
+    /// Object conductivity γs.
+    pub object_conductivity: ObjectConductivity,
+    /// Cube side (scene `cube`).
+    pub side: Option<f64>,
+    /// Multipole order L.
+    pub multipole_order: usize,
+    /// Filter settings.
+    pub filter: FilterSettings,
+    /// True initial state, if known.
+    pub truth: Option<Vec<f64>>,
+    /// Simulation settings, if any.
+    pub simulate: Option<SimulateSettings>,
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file with `--set` overrides.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Self, InputError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| InputError::Read { path: path.to_path_buf(), source })?;
+        Self::parse(path, text, overrides)
+    }
+
+    /// Validates the text of a scenario file named `path`.
+    pub fn parse(path: &Path, text: String, overrides: &[String]) -> Result<Self, InputError> {
+        let source = ScenarioSource::new(path, text, overrides)?;
+        let document = source.document()?;
+        let raw = ScenarioFile::deserialize(toml::de::Deserializer::from(document))
+            .map_err(|e| InputError::at(source.locate(e.span()), source::toml_message(&e)))?;
+        Validator { source: &source }.scenario(raw)
+    }
+
+    /// Number of receivers m.
+    pub fn receivers(&self) -> usize {
+        self.electrodes.len() - 1
+    }
+
+    /// The state names of the scene.
+    pub fn state_names(&self) -> &'static [&'static str] {
+        self.scene.state_names()
+    }
+
+    /// The file stem, naming the default output folder `out/<stem>/`.
+    pub fn stem(&self) -> String {
+        self.path.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
+    }
+
+    /// The probe, for a receiver count fixed at compile time.
+    pub fn probe<const M: usize>(&self) -> Option<Probe<M>> {
+        Probe::from_slice(&self.electrodes)
+    }
+}
+
+/// The equivalent sphere radius of a cube of side `side`, where it is known.
+pub fn cube_equivalent_radius(side: f64, conductivity: ObjectConductivity) -> Option<f64> {
+    match conductivity {
+        ObjectConductivity::Finite(g) if g == 0.0 => Some(CUBE_EQUIVALENT_INSULATING * side),
+        ObjectConductivity::Perfect => Some(CUBE_EQUIVALENT_CONDUCTING * side),
+        ObjectConductivity::Finite(_) => None,
+    }
+}
+
+struct Validator<'a> {
+    source: &'a ScenarioSource,
+}
+
+impl Validator<'_> {
+    fn err(&self, span: Range<usize>, message: impl Into<String>) -> InputError {
+        self.source.error(span, message)
+    }
+
+    fn finite(&self, value: &Spanned<f64>, what: &str) -> Result<f64, InputError> {
+        let v = *value.get_ref();
+        if v.is_finite() { Ok(v) } else { Err(self.err(value.span(), format!("{what} must be a finite number, got {v}"))) }
+    }
+
+    fn positive(&self, value: &Spanned<f64>, what: &str) -> Result<f64, InputError> {
+        let v = *value.get_ref();
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(value.span(), format!("{what} must be positive and finite, got {v}")))
+        }
+    }
+
+    fn scenario(&self, raw: ScenarioFile) -> Result<Scenario, InputError> {
+        let scene = *raw.scene.get_ref();
+        let medium_conductivity = self.positive(&raw.medium.conductivity, "medium.conductivity")?;
+        let voltage = self.positive(&raw.sensor.voltage, "sensor.voltage")?;
+        let electrodes = self.electrodes(&raw.sensor.electrodes)?;
+
+        let (object_conductivity, side) = match &raw.object {
+            None => (ObjectConductivity::Finite(0.0), None),
+            Some(object) => {
+                let g = *object.get_ref().conductivity.get_ref();
+                if g.is_nan() || g < 0.0 {
+                    return Err(self.err(
+                        object.get_ref().conductivity.span(),
+                        format!("object.conductivity must be 0 (insulator), positive, or inf (perfect conductor), got {g}"),
+                    ));
+                }
+                let side = match &object.get_ref().side {
+                    Some(side) if scene != SceneKind::Cube => {
+                        return Err(self.err(side.span(), "object.side is for scene \"cube\" only"));
+                    }
+                    Some(side) => Some(self.positive(side, "object.side")?),
+                    None => None,
+                };
+                (ObjectConductivity::from_value(g), side)
+            }
+        };
+        if scene == SceneKind::Cube && side.is_none() {
+            let span = raw.object.as_ref().map_or(raw.scene.span(), Spanned::span);
+            return Err(self.err(span, "scene \"cube\" needs object.side (m)"));
+        }
+
+        let multipole_order = match &raw.model {
+            None => 8,
+            Some(model) => {
+                let order = *model.multipole_order.get_ref();
+                let max = crate::model::MAX_MULTIPOLE_ORDER as i64;
+                if !(1..=max).contains(&order) {
+                    return Err(self.err(
+                        model.multipole_order.span(),
+                        format!("model.multipole_order must be between 1 and {max}, got {order}"),
+                    ));
+                }
+                order as usize
+            }
+        };
+
+        let names = scene.state_names();
+        let f = &raw.filter;
+        let initial = self.states(&f.initial, names, "filter.initial", true)?;
+        let initial_sd = self.states(&f.initial_sd, names, "filter.initial_sd", true)?;
+        self.all_positive(&f.initial_sd, "filter.initial_sd")?;
+        let process_sd = self.states(&f.process_sd, names, "filter.process_sd", true)?;
+        self.non_negative(&f.process_sd, "filter.process_sd")?;
+        let measurement_sd = self.measurement_sd(&f.measurement_sd, electrodes.len() - 1)?;
+        let alpha = match &f.alpha {
+            Some(a) => self.positive(a, "filter.alpha")?,
+            None => 1.0,
+        };
+        let beta = f.beta.as_ref().map(|b| self.finite(b, "filter.beta")).transpose()?.unwrap_or(2.0);
+        let kappa = f.kappa.as_ref().map(|k| self.finite(k, "filter.kappa")).transpose()?.unwrap_or(0.0);
+        let n = names.len() as f64;
+        if alpha * alpha * (n + kappa) <= 0.0 {
+            let span = f.kappa.as_ref().map_or(f.initial.span(), Spanned::span);
+            return Err(self.err(span, format!("filter.kappa must make α²(n + κ) positive (n = {n})")));
+        }
+
+        let check_state = |table: &StateTable, state: &[f64], what: &str| -> Result<(), InputError> {
+            self.physical_state(scene, &electrodes, state)
+                .map_err(|rule| self.err(table.span(), format!("{what}: {rule}")))
+        };
+        check_state(&f.initial, &initial, "filter.initial")?;
+
+        let truth = match &raw.truth {
+            None => None,
+            Some(t) => {
+                let cube_a = match (scene, side) {
+                    (SceneKind::Cube, Some(side)) => cube_equivalent_radius(side, object_conductivity),
+                    _ => None,
+                };
+                let mut state = self.states(&t.initial, names, "truth.initial", cube_a.is_none())?;
+                if let Some(a) = cube_a
+                    && state[2].is_nan()
+                {
+                    state[2] = a;
+                }
+                check_state(&t.initial, &state, "truth.initial")?;
+                Some(state)
+            }
+        };
+
+        let simulate = raw.simulate.as_ref().map(|s| self.simulate(s)).transpose()?;
+        let data = raw.data.as_ref().map(|d| {
+            let folder = self.source.path().parent().unwrap_or(Path::new(""));
+            folder.join(d.get_ref())
+        });
+        Ok(Scenario {
+            path: self.source.path().to_path_buf(),
+            scene,
+            data,
+            medium_conductivity,
+            voltage,
+            electrodes,
+            object_conductivity,
+            side,
+            multipole_order,
+            filter: FilterSettings { initial, initial_sd, process_sd, measurement_sd, alpha, beta, kappa },
+            truth,
+            simulate,
+        })
+    }
+
+    fn electrodes(&self, raw: &Spanned<Vec<Spanned<file::ElectrodeFile>>>) -> Result<Vec<Electrode>, InputError> {
+        let list = raw.get_ref();
+        if list.len() < 2 {
+            return Err(self.err(raw.span(), format!("sensor.electrodes needs at least 2 electrodes (an emitter and a receiver), got {}", list.len())));
+        }
+        if list.len() > MAX_RECEIVERS + 1 {
+            return Err(self.err(raw.span(), format!("sensor.electrodes supports at most {} electrodes, got {}", MAX_RECEIVERS + 1, list.len())));
+        }
+        let mut electrodes = Vec::with_capacity(list.len());
+        for (i, e) in list.iter().enumerate() {
+            let e = e.get_ref();
+            let x = self.finite(&e.x, &format!("sensor.electrodes[{i}].x"))?;
+            let y = e.y.as_ref().map(|y| self.finite(y, &format!("sensor.electrodes[{i}].y"))).transpose()?.unwrap_or(0.0);
+            let radius = self.positive(&e.radius, &format!("sensor.electrodes[{i}].radius"))?;
+            electrodes.push(Electrode::new(x, y, radius));
+        }
+        for (j, ej) in electrodes.iter().enumerate() {
+            for (i, ei) in electrodes.iter().enumerate().take(j) {
+                let gap = (ei.position - ej.position).norm() - ei.radius - ej.radius;
+                if gap <= 0.0 {
+                    return Err(self.err(list[j].span(), format!("electrode E{j} overlaps electrode E{i} (centres {:.4} m apart, radii sum {:.4} m)", (ei.position - ej.position).norm(), ei.radius + ej.radius)));
+                }
+            }
+        }
+        Ok(electrodes)
+    }
+
+    /// The values of a state table in state order; every state must be present (unless
+    /// `require_all` is false, when a missing `a` is NaN) and no other key.
+    fn states(&self, table: &StateTable, names: &[&str], what: &str, require_all: bool) -> Result<Vec<f64>, InputError> {
+        for (key, value) in table.get_ref() {
+            if !names.contains(&key.get_ref().as_str()) {
+                return Err(self.err(key.span(), format!("{what}: unknown state `{}`; this scene's states are {}", key.get_ref(), names.join(", "))));
+            }
+            self.finite(value, &format!("{what}.{}", key.get_ref()))?;
+        }
+        names
+            .iter()
+            .map(|name| match table.get_ref().get(*name) {
+                Some(v) => Ok(*v.get_ref()),
+                None if !require_all && *name == "a" => Ok(f64::NAN),
+                None => Err(self.err(table.span(), format!("{what}: missing state `{name}`; this scene's states are {}", names.join(", ")))),
+            })
+            .collect()
+    }
+
+    fn all_positive(&self, table: &StateTable, what: &str) -> Result<(), InputError> {
+        for (key, value) in table.get_ref() {
+            self.positive(value, &format!("{what}.{}", key.get_ref()))?;
+        }
+        Ok(())
+    }
+
+    fn non_negative(&self, table: &StateTable, what: &str) -> Result<(), InputError> {
+        for (key, value) in table.get_ref() {
+            let v = *value.get_ref();
+            if v < 0.0 {
+                return Err(self.err(value.span(), format!("{what}.{} must not be negative, got {v}", key.get_ref())));
+            }
+        }
+        Ok(())
+    }
+
+    fn measurement_sd(&self, raw: &Spanned<MeasurementSdFile>, receivers: usize) -> Result<Vec<f64>, InputError> {
+        let values = match raw.get_ref() {
+            MeasurementSdFile::One(v) => vec![*v; receivers],
+            MeasurementSdFile::PerReceiver(list) if list.len() == receivers => list.clone(),
+            MeasurementSdFile::PerReceiver(list) => {
+                return Err(self.err(raw.span(), format!("filter.measurement_sd needs one value per receiver ({receivers}), got {}", list.len())));
+            }
+        };
+        if let Some(bad) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+            return Err(self.err(raw.span(), format!("filter.measurement_sd must be positive and finite, got {bad}")));
+        }
+        Ok(values)
+    }
+
+    /// The physical rules for an initial or true state: d > 0, a > 0, the sphere clear of every
+    /// electrode, and (corner) every electrode at least its radius inside both walls.
+    fn physical_state(&self, scene: SceneKind, electrodes: &[Electrode], state: &[f64]) -> Result<(), String> {
+        let o = scene.sphere_offset();
+        let (d, theta, a) = (state[o], state[o + 1], state[o + 2]);
+        if d <= 0.0 {
+            return Err(format!("d must be positive, got {d}"));
+        }
+        if a <= 0.0 {
+            return Err(format!("the sphere radius a must be positive, got {a}"));
+        }
+        let sphere = Sphere::from_polar(d, theta, a);
+        for (i, e) in electrodes.iter().enumerate() {
+            let distance = (sphere.center - e.position).norm();
+            if distance <= a + e.radius {
+                return Err(format!("the sphere (centre {distance:.4} m from E{i}) overlaps electrode E{i}"));
+            }
+        }
+        if scene.has_walls() {
+            let corner = Corner { dx: state[0], dy: state[1], theta_c: state[2] };
+            for (i, e) in electrodes.iter().enumerate() {
+                let p = corner.to_corner_frame(&e.position);
+                if p.x + e.radius > corner.dx || p.y + e.radius > corner.dy {
+                    return Err(format!("the sensor is outside the walls: electrode E{i} is not inside both walls (dx = {}, dy = {}, theta_c = {})", corner.dx, corner.dy, corner.theta_c));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn simulate(&self, raw: &Spanned<file::SimulateFile>) -> Result<SimulateSettings, InputError> {
+        let s = raw.get_ref();
+        let dt = self.positive(&s.dt, "simulate.dt")?;
+        let noise_sd = match &s.noise_sd {
+            Some(n) if !(n.get_ref().is_finite() && *n.get_ref() >= 0.0) => {
+                return Err(self.err(n.span(), format!("simulate.noise_sd must be 0 or positive, got {}", n.get_ref())));
+            }
+            Some(n) => *n.get_ref(),
+            None => 0.0,
+        };
+        let seed = s.seed.as_ref().map_or(1, |s| *s.get_ref());
+        if s.segments.get_ref().is_empty() {
+            return Err(self.err(s.segments.span(), "simulate.segments needs at least one segment"));
+        }
+        let mut segments = Vec::new();
+        for (i, seg) in s.segments.get_ref().iter().enumerate() {
+            let seg = seg.get_ref();
+            segments.push(Segment {
+                duration: self.positive(&seg.duration, &format!("simulate.segments[{i}].duration"))?,
+                v: self.finite(&seg.v, &format!("simulate.segments[{i}].v"))?,
+                omega: self.finite(&seg.omega, &format!("simulate.segments[{i}].omega"))?,
+            });
+        }
+        Ok(SimulateSettings { dt, noise_sd, seed, segments })
+    }
+}
+
+/// Where a scenario error points, for callers that build their own (e.g. a `data` path).
+pub fn location_of(scenario: &Scenario) -> Location {
+    Location::WholeFile(scenario.path.clone())
+}

@@ -1,0 +1,79 @@
+//! The physical domain of SPEC §4, onto which sigma points and posterior means are projected:
+//! a ≥ 0.1 mm; the sphere clear of every electrode by 1 mm, |c − p_i| ≥ a + r_i + 1 mm; in a corner
+//! every electrode at least its radius inside both walls. One guard is ours: d ≥ 1 mm, so that
+//! the bearing rate V sin θ / d of SPEC §3 stays finite.
+
+use crate::model::{Corner, Probe, wrap_angle};
+use nalgebra::Vector2;
+
+/// Smallest sphere radius a (m).
+pub const MIN_RADIUS: f64 = 1e-4;
+/// Gap kept between the sphere and every electrode (m).
+pub const ELECTRODE_CLEARANCE: f64 = 1e-3;
+/// Smallest distance d from the sensor origin to the sphere centre (m).
+pub const MIN_DISTANCE: f64 = 1e-3;
+
+/// Projects the sphere state (d, θ, a) onto the domain; `true` if it moved. An overlapping
+/// centre is pushed radially away from the electrode to |c − p_i| = a + r_i + 1 mm (a few passes,
+/// for electrodes close together); θ keeps its branch.
+pub fn project_sphere<const M: usize>(probe: &Probe<M>, d: &mut f64, theta: &mut f64, a: &mut f64) -> bool {
+    let mut moved = false;
+    if *a < MIN_RADIUS || a.is_nan() {
+        *a = MIN_RADIUS;
+        moved = true;
+    }
+    if *d < MIN_DISTANCE || d.is_nan() {
+        *d = MIN_DISTANCE;
+        moved = true;
+    }
+    let mut center = Vector2::new(*d * theta.cos(), *d * theta.sin());
+    let mut pushed = false;
+    for _ in 0..4 {
+        let mut pass_moved = false;
+        for e in probe.electrodes() {
+            let offset = center - e.position;
+            let distance = offset.norm();
+            let needed = *a + e.radius + ELECTRODE_CLEARANCE;
+            if distance < needed {
+                let direction = if distance > 1e-12 {
+                    offset / distance
+                } else {
+                    Vector2::new(0.0, if theta.sin() >= 0.0 { 1.0 } else { -1.0 })
+                };
+                center = e.position + direction * needed;
+                pass_moved = true;
+            }
+        }
+        if !pass_moved {
+            break;
+        }
+        pushed = true;
+    }
+    if pushed {
+        *d = center.norm().max(MIN_DISTANCE);
+        *theta += wrap_angle(center.y.atan2(center.x) - *theta);
+        moved = true;
+    }
+    moved
+}
+
+/// Projects the walls so that every electrode is at least its radius inside both:
+/// dx ≥ max_i(X_i + r_i), dy ≥ max_i(Y_i + r_i); `true` if it moved.
+pub fn project_walls<const M: usize>(probe: &Probe<M>, corner: &mut Corner) -> bool {
+    let (mut reach_x, mut reach_y) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for e in probe.electrodes() {
+        let p = corner.to_corner_frame(&e.position);
+        reach_x = reach_x.max(p.x + e.radius);
+        reach_y = reach_y.max(p.y + e.radius);
+    }
+    let mut moved = false;
+    if corner.dx < reach_x || corner.dx.is_nan() {
+        corner.dx = reach_x;
+        moved = true;
+    }
+    if corner.dy < reach_y || corner.dy.is_nan() {
+        corner.dy = reach_y;
+        moved = true;
+    }
+    moved
+}

@@ -1,0 +1,108 @@
+//! `elocate simulate`: an input CSV with truth columns from a scenario's `[simulate]` and
+//! `[truth]` blocks. Rows at t_k = kΔt for k = 0..round(T/Δt); row k carries the control of the
+//! segment containing t_k; the sensor moves between rows by the exact unicycle motion; objects
+//! and walls stay fixed in the world; currents are the model's plus seeded Gaussian noise.
+
+use crate::error::{InputError, Location};
+use crate::experiment::Experiment;
+use crate::model::{Corner, MeasurementModel, Pose, Sphere, unicycle_step, wrap_angle};
+use crate::scenario::{Scenario, SimulateSettings};
+use crate::scene::SceneKind;
+use nalgebra::Vector2;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+/// The control of row k: that of the segment containing t_k (segments are half-open
+/// [start, end), the last row gets the last segment's).
+pub fn segment_control(settings: &SimulateSettings, t: f64) -> (f64, f64) {
+    let mut end = 0.0;
+    let tolerance = 1e-9 * settings.dt;
+    for segment in &settings.segments {
+        end += segment.duration;
+        if t < end - tolerance {
+            return (segment.v, segment.omega);
+        }
+    }
+    let last = settings.segments[settings.segments.len() - 1];
+    (last.v, last.omega)
+}
+
+/// Simulates the scenario's record with the seed `seed` (default: the scenario's).
+pub fn simulate(scenario: &Scenario, seed: Option<u64>) -> Result<Experiment, InputError> {
+    let whole = || Location::WholeFile(scenario.path.clone());
+    let settings = scenario.simulate.as_ref().ok_or_else(|| InputError::at(whole(), "`elocate simulate` needs a [simulate] block"))?;
+    let truth = scenario.truth.as_ref().ok_or_else(|| InputError::at(whole(), "`elocate simulate` needs [truth] initial"))?;
+    crate::with_receivers!(scenario.receivers(), M => simulate_with::<M>(scenario, settings, truth, seed.unwrap_or(settings.seed)),
+        _ => Err(InputError::at(whole(), "unsupported number of receivers")))
+}
+
+fn simulate_with<const M: usize>(scenario: &Scenario, settings: &SimulateSettings, truth: &[f64], seed: u64) -> Result<Experiment, InputError> {
+    let probe = scenario.probe::<M>().ok_or_else(|| InputError::at(Location::WholeFile(scenario.path.clone()), "electrode count mismatch"))?;
+    let model = MeasurementModel::new(probe, scenario.medium_conductivity, scenario.voltage, scenario.object_conductivity, scenario.multipole_order);
+    let total: f64 = settings.segments.iter().map(|s| s.duration).sum();
+    let last_row = (total / settings.dt).round() as usize;
+    let rows = last_row + 1;
+    let names = scenario.state_names();
+    let n = names.len();
+    let o = scenario.scene.sphere_offset();
+
+    // The world frame: the corner frame for `corner` (sensor at its origin with heading θc),
+    // the sensor frame at t = 0 otherwise.
+    let (mut pose, corner_world) = match scenario.scene {
+        SceneKind::Corner => (
+            Pose { position: Vector2::zeros(), heading: truth[2] },
+            Some((truth[0], truth[1])),
+        ),
+        SceneKind::Sphere | SceneKind::Cube => (Pose { position: Vector2::zeros(), heading: 0.0 }, None),
+    };
+    let sphere_sensor = Sphere::from_polar(truth[o], truth[o + 1], truth[o + 2]);
+    let sphere_world = pose.sensor_to_world(&sphere_sensor.center);
+    let radius = truth[o + 2];
+
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, settings.noise_sd)
+        .map_err(|e| InputError::at(Location::WholeFile(scenario.path.clone()), format!("simulate.noise_sd: {e}")))?;
+
+    let mut experiment = Experiment {
+        path: scenario.path.with_extension("csv"),
+        t: Vec::with_capacity(rows),
+        v: Vec::with_capacity(rows),
+        omega: Vec::with_capacity(rows),
+        receivers: M,
+        currents: Vec::with_capacity(rows * M),
+        measured: vec![true; rows],
+        truth: Some(Vec::with_capacity(rows * n)),
+        ignored: Vec::new(),
+    };
+    let mut state = vec![0.0; n];
+    for k in 0..rows {
+        let t = k as f64 * settings.dt;
+        let (v, omega) = segment_control(settings, t);
+        let center = pose.world_to_sensor(&sphere_world);
+        state[o] = center.norm();
+        state[o + 1] = wrap_angle(center.y.atan2(center.x));
+        state[o + 2] = radius;
+        let corner = corner_world.map(|(wx, wy)| Corner { dx: wx - pose.position.x, dy: wy - pose.position.y, theta_c: wrap_angle(pose.heading) });
+        if let Some(c) = &corner {
+            state[0] = c.dx;
+            state[1] = c.dy;
+            state[2] = c.theta_c;
+        }
+        let sphere = Sphere { center, radius };
+        let currents = model.currents(Some(&sphere), corner.as_ref()).ok_or_else(|| {
+            InputError::at(Location::WholeFile(scenario.path.clone()), format!("the simulated geometry at t = {t} s is outside the model's domain"))
+        })?;
+        experiment.t.push(t);
+        experiment.v.push(v);
+        experiment.omega.push(omega);
+        for i in currents.iter() {
+            let noisy = if settings.noise_sd > 0.0 { i + noise.sample(&mut rng) } else { *i };
+            experiment.currents.push(noisy);
+        }
+        if let Some(all) = experiment.truth.as_mut() {
+            all.extend_from_slice(&state);
+        }
+        pose = unicycle_step(&pose, v, omega, settings.dt);
+    }
+    Ok(experiment)
+}
