@@ -1,0 +1,145 @@
+//! The generic UKF: equality with the Kalman filter on a linear-Gaussian model, the angle wrap,
+//! projections and their count, and repair of an indefinite covariance.
+
+use approx::assert_relative_eq;
+use elocate::filter::{SigmaWeights, System, Ukf};
+use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
+
+/// x⁺ = F x + B u (Δt enters F), z = H x: a constant-velocity target with a position sensor
+/// and a second, mixed channel.
+struct Linear;
+
+fn transition(dt: f64) -> Matrix3<f64> {
+    Matrix3::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.1 * dt, 1.0)
+}
+
+fn observation() -> SMatrix<f64, 2, 3> {
+    SMatrix::<f64, 2, 3>::new(1.0, 0.0, 0.0, 0.5, 0.0, 2.0)
+}
+
+impl System<3, 2> for Linear {
+    type Control = f64;
+    fn propagate(&self, x: &SVector<f64, 3>, u: &f64, dt: f64) -> SVector<f64, 3> {
+        transition(dt) * x + Vector3::new(0.0, u * dt, 0.0)
+    }
+    fn observe(&self, x: &SVector<f64, 3>) -> Option<SVector<f64, 2>> {
+        Some(observation() * x)
+    }
+}
+
+/// To 1e-9 relative for moderate spreads. With α = 1e-3 the sigma points sit 1e-3 σ from the mean,
+/// so storing x ± γL rounds the offsets by ε|x|/|γL| ≈ 1e-13 and the weights 1/(2α²n) ≈ 1.7e5 scale
+/// that back up: a double-precision floor near 1e-10 per step, for any UKF implementation. There
+/// the bound is 1e-6 over the 60 steps.
+#[test]
+fn on_a_linear_gaussian_model_the_ukf_is_the_kalman_filter() {
+    for (alpha, beta, kappa, tolerance) in [(1.0, 2.0, 0.0, 1e-9), (0.5, 0.0, 1.0, 1e-9), (0.1, 2.0, 0.0, 1e-9), (1e-3, 2.0, 0.0, 1e-6)] {
+        let x0 = Vector3::new(0.3, -0.1, 2.0);
+        let p0 = Matrix3::from_diagonal(&Vector3::new(0.5, 0.2, 1.0));
+        let rm = Matrix2::from_diagonal(&Vector2::new(0.01, 0.04));
+        let q = Vector3::new(0.05, 0.1, 0.02);
+        let mut ukf = Ukf::<3, 2>::new(x0, p0, SigmaWeights::new(3, alpha, beta, kappa), rm);
+        let (mut x, mut p) = (x0, p0);
+        let h = observation();
+        for k in 0..60 {
+            let t = k as f64 * 0.1;
+            let z = Vector2::new(t.sin(), 0.3 * t.cos() + 1.0);
+            let dt = 0.1 + 0.01 * (k % 3) as f64;
+            let u = (0.2 * t).cos();
+            // Kalman filter: update, then predict.
+            let s = h * p * h.transpose() + rm;
+            let gain = p * h.transpose() * s.try_inverse().unwrap();
+            x += gain * (z - h * x);
+            p -= gain * s * gain.transpose();
+            let innovation = ukf.update(&Linear, &z).unwrap();
+            assert_relative_eq!(ukf.x, x, max_relative = tolerance, epsilon = 1e-12);
+            assert_relative_eq!(ukf.p, p, max_relative = tolerance, epsilon = 1e-12);
+            assert_relative_eq!(innovation.covariance, s, max_relative = tolerance);
+            let f = transition(dt);
+            x = f * x + Vector3::new(0.0, u * dt, 0.0);
+            p = f * p * f.transpose() + Matrix3::from_diagonal(&q.component_mul(&q)) * dt;
+            ukf.predict(&Linear, &u, dt, &q).unwrap();
+            assert_relative_eq!(ukf.x, x, max_relative = tolerance, epsilon = 1e-12);
+            assert_relative_eq!(ukf.p, p, max_relative = tolerance, epsilon = 1e-12);
+        }
+        assert_eq!(ukf.projections, 0);
+    }
+}
+
+/// A bearing that rotates at a constant rate, observed through (cos θ, sin θ): θ crosses ±π.
+struct Rotating;
+
+impl System<1, 2> for Rotating {
+    type Control = f64;
+    fn propagate(&self, x: &SVector<f64, 1>, rate: &f64, dt: f64) -> SVector<f64, 1> {
+        SVector::<f64, 1>::new(x[0] + rate * dt)
+    }
+    fn observe(&self, x: &SVector<f64, 1>) -> Option<SVector<f64, 2>> {
+        Some(Vector2::new(x[0].cos(), x[0].sin()))
+    }
+    fn is_angle(&self, _: usize) -> bool {
+        true
+    }
+}
+
+#[test]
+fn angles_wrap_when_the_bearing_crosses_pi() {
+    let mut ukf = Ukf::<1, 2>::new(SVector::<f64, 1>::new(3.0), SMatrix::<f64, 1, 1>::new(0.01), SigmaWeights::new(1, 1.0, 2.0, 0.0), Matrix2::identity() * 1e-4);
+    let mut truth: f64 = 3.0;
+    let mut crossed = false;
+    for _ in 0..40 {
+        let z = Vector2::new(truth.cos(), truth.sin());
+        ukf.update(&Rotating, &z).unwrap();
+        assert!(ukf.x[0] > -std::f64::consts::PI && ukf.x[0] <= std::f64::consts::PI);
+        let error = elocate::model::wrap_angle(ukf.x[0] - truth);
+        assert!(error.abs() < 0.02, "error {error} at θ = {truth}");
+        crossed |= ukf.x[0] < 0.0;
+        ukf.predict(&Rotating, &0.5, 0.1, &SVector::<f64, 1>::new(0.01)).unwrap();
+        truth = elocate::model::wrap_angle(truth + 0.05);
+        // The prior variance must stay small: a mean taken across the cut would blow it up.
+        assert!(ukf.p[(0, 0)] < 0.02, "P = {}", ukf.p[(0, 0)]);
+    }
+    assert!(crossed, "the test must cross +π into negative angles");
+}
+
+/// x ≥ 1 is the domain; h is only defined there.
+struct Bounded;
+
+impl System<1, 1> for Bounded {
+    type Control = ();
+    fn propagate(&self, x: &SVector<f64, 1>, _: &(), _: f64) -> SVector<f64, 1> {
+        *x
+    }
+    fn observe(&self, x: &SVector<f64, 1>) -> Option<SVector<f64, 1>> {
+        (x[0] >= 1.0).then(|| SVector::<f64, 1>::new(x[0].ln()))
+    }
+    fn project(&self, x: &mut SVector<f64, 1>) -> bool {
+        let moved = x[0] < 1.0;
+        x[0] = x[0].max(1.0);
+        moved
+    }
+}
+
+#[test]
+fn sigma_points_outside_the_domain_are_projected_and_counted() {
+    // Mean 1.2 with sd 1: with α = 1, n = 1, the sigma points are 1.2 ± 1, one of them outside.
+    let mut ukf = Ukf::<1, 1>::new(SVector::<f64, 1>::new(1.2), SMatrix::<f64, 1, 1>::new(1.0), SigmaWeights::new(1, 1.0, 2.0, 0.0), SMatrix::<f64, 1, 1>::new(1e-2));
+    let innovation = ukf.update(&Bounded, &SVector::<f64, 1>::new(0.1)).unwrap();
+    assert!(ukf.projections >= 1);
+    // ẑ = Σ W h(proj χ) with weights Wm0 = 0, Wi = 1/2: (ln 2.2 + ln 1)/2.
+    assert_relative_eq!(innovation.predicted[0], 0.5 * 2.2_f64.ln(), max_relative = 1e-12);
+    assert!(ukf.x[0] >= 1.0);
+}
+
+#[test]
+fn an_indefinite_covariance_is_repaired_or_reported() {
+    // Indefinite by 1e-9: symmetrising and a small jitter make it positive definite.
+    let p0 = Matrix3::new(1.0, 1.0 + 1e-9, 0.0, 1.0 + 1e-9, 1.0, 0.0, 0.0, 0.0, 1.0);
+    let mut ukf = Ukf::<3, 2>::new(Vector3::zeros(), p0, SigmaWeights::new(3, 1.0, 2.0, 0.0), Matrix2::identity() * 0.01);
+    ukf.update(&Linear, &Vector2::new(0.1, 0.2)).unwrap();
+    assert_eq!(ukf.repairs, 1);
+    assert!(ukf.p.cholesky().is_some());
+    let mut broken = Ukf::<1, 1>::new(SVector::<f64, 1>::new(2.0), SMatrix::<f64, 1, 1>::new(-1.0), SigmaWeights::new(1, 1.0, 2.0, 0.0), SMatrix::<f64, 1, 1>::new(1e-2));
+    let error = broken.update(&Bounded, &SVector::<f64, 1>::new(0.7)).unwrap_err();
+    assert!(error.to_string().contains("not positive definite"), "{error}");
+}
