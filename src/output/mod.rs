@@ -4,6 +4,7 @@
 
 pub mod atomic;
 pub mod csv_files;
+pub mod drawing;
 pub mod plots;
 pub mod recording;
 pub mod summary;
