@@ -9,7 +9,6 @@ use elocate::pipeline::{RunReport, RunRequest, execute_run};
 use elocate::scenario::Scenario;
 use elocate::{compare, sweep};
 
-
 /// Runs a command; the exit code is 0 on success.
 pub fn dispatch(cli: crate::cli::Cli) -> Result<i32, Error> {
     match cli.command {
@@ -22,7 +21,11 @@ pub fn dispatch(cli: crate::cli::Cli) -> Result<i32, Error> {
 
 fn thread_pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, Error> {
     if jobs == Some(0) {
-        return Err(InputError::at(Location::Argument("--jobs 0".into()), "--jobs must be at least 1").into());
+        return Err(InputError::at(
+            Location::Argument("--jobs 0".into()),
+            "--jobs must be at least 1",
+        )
+        .into());
     }
     rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
@@ -33,24 +36,57 @@ fn thread_pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, Error> {
 fn report(report: &RunReport) {
     let s = &report.summary;
     let names = &s.names;
-    let state: Vec<String> = names.iter().zip(&s.final_state).zip(&s.final_sd).map(|((n, v), sd)| format!("{n} = {v:.5} ± {sd:.5}")).collect();
-    println!("{}: {} rows in {:.3} s → {}", report.scenario.path.display(), s.steps, s.runtime_s, report.out_dir.display());
+    let state: Vec<String> = names
+        .iter()
+        .zip(&s.final_state)
+        .zip(&s.final_sd)
+        .map(|((n, v), sd)| format!("{n} = {v:.5} ± {sd:.5}"))
+        .collect();
+    println!(
+        "{}: {} rows in {:.3} s → {}",
+        report.scenario.path.display(),
+        s.steps,
+        s.runtime_s,
+        report.out_dir.display()
+    );
     println!("  final {}", state.join(", "));
     if let Some(truth) = &s.truth {
-        println!("  position error: final {:.2} mm, mean {:.2} mm", truth.position_error_final * 1e3, truth.position_error_mean * 1e3);
+        println!(
+            "  position error: final {:.2} mm, mean {:.2} mm",
+            truth.position_error_final * 1e3,
+            truth.position_error_mean * 1e3
+        );
     }
     if let Some(ratio) = s.a_over_side {
         println!("  a/side = {ratio:.4}");
     }
-    if let Some(smoothed) = report.smoothed_summary.as_ref().and_then(|s| s.truth.as_ref()) {
-        println!("  smoothed position error: final {:.2} mm, mean {:.2} mm", smoothed.position_error_final * 1e3, smoothed.position_error_mean * 1e3);
+    if let Some(smoothed) = report
+        .smoothed_summary
+        .as_ref()
+        .and_then(|s| s.truth.as_ref())
+    {
+        println!(
+            "  smoothed position error: final {:.2} mm, mean {:.2} mm",
+            smoothed.position_error_final * 1e3,
+            smoothed.position_error_mean * 1e3
+        );
     }
-    println!("  NIS mean {:.3}, projections {}, missing rows {}", s.nis_mean, s.projections, report.missing_rows);
+    println!(
+        "  NIS mean {:.3}, projections {}, missing rows {}",
+        s.nis_mean, s.projections, report.missing_rows
+    );
     if report.repairs > 0 {
-        eprintln!("warning: {}: the covariance was repaired {} times", report.scenario.path.display(), report.repairs);
+        eprintln!(
+            "warning: {}: the covariance was repaired {} times",
+            report.scenario.path.display(),
+            report.repairs
+        );
     }
     if !report.ignored_columns.is_empty() {
-        eprintln!("note: ignored columns: {}", report.ignored_columns.join(", "));
+        eprintln!(
+            "note: ignored columns: {}",
+            report.ignored_columns.join(", ")
+        );
     }
 }
 
@@ -64,7 +100,9 @@ fn run(args: RunArgs) -> Result<i32, Error> {
             data: args.data.clone(),
             out: args.out.as_ref().map(|out| {
                 if several {
-                    let stem = scenario.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned());
+                    let stem = scenario
+                        .file_stem()
+                        .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned());
                     out.join(stem)
                 } else {
                     out.clone()
@@ -105,21 +143,43 @@ fn simulate(args: SimulateArgs) -> Result<i32, Error> {
     let scenario = Scenario::load(&args.scenario, &args.overrides)?;
     let experiment = elocate::simulate::simulate(&scenario, args.seed)?;
     let mut staged = StagedFiles::new();
-    staged.write(&args.out, experiment_csv(&experiment, scenario.state_names()).as_bytes())?;
+    staged.write(
+        &args.out,
+        experiment_csv(&experiment, scenario.state_names()).as_bytes(),
+    )?;
     staged.commit()?;
-    println!("{}: {} rows → {}", args.scenario.display(), experiment.rows(), args.out.display());
+    println!(
+        "{}: {} rows → {}",
+        args.scenario.display(),
+        experiment.rows(),
+        args.out.display()
+    );
     Ok(0)
 }
 
 fn sweep(args: SweepArgs) -> Result<i32, Error> {
-    let plan = sweep::SweepPlan::new(&args.scenario, &args.vary, args.seeds.as_deref(), &args.data, &args.overrides, args.shard.as_deref())?;
+    let plan = sweep::SweepPlan::new(
+        &args.scenario,
+        &args.vary,
+        args.seeds.as_deref(),
+        &args.data,
+        &args.overrides,
+        args.shard.as_deref(),
+    )?;
     let pool = thread_pool(args.jobs)?;
-    let table = pool.install(|| sweep::execute(&plan, std::io::IsTerminal::is_terminal(&std::io::stderr())));
+    let table = pool
+        .install(|| sweep::execute(&plan, std::io::IsTerminal::is_terminal(&std::io::stderr())));
     let mut staged = StagedFiles::new();
     staged.write(&args.out, table.to_csv().as_bytes())?;
     staged.commit()?;
     let failed = table.failures();
-    println!("{}: {} runs ({} failed) → {}", args.scenario.display(), table.rows.len(), failed, args.out.display());
+    println!(
+        "{}: {} runs ({} failed) → {}",
+        args.scenario.display(),
+        table.rows.len(),
+        failed,
+        args.out.display()
+    );
     if failed > 0 {
         eprintln!("warning: {failed} run(s) failed; their rows carry the error");
     }
@@ -132,7 +192,9 @@ fn compare(args: CompareArgs) -> Result<i32, Error> {
     if outcome.passed() {
         Ok(0)
     } else {
-        Err(Error::CheckFailed(format!("{} column(s) out of tolerance", outcome.failures().count())))
+        Err(Error::CheckFailed(format!(
+            "{} column(s) out of tolerance",
+            outcome.failures().count()
+        )))
     }
 }
-

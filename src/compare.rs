@@ -16,19 +16,36 @@ struct Table {
 }
 
 fn read_table(path: &Path) -> Result<Table, InputError> {
-    let text = std::fs::read(path).map_err(|source| InputError::Read { path: path.to_path_buf(), source })?;
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_slice());
-    let at = |line: usize, column: usize| Location::File { path: path.to_path_buf(), line, column };
+    let text = std::fs::read(path).map_err(|source| InputError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(text.as_slice());
+    let at = |line: usize, column: usize| Location::File {
+        path: path.to_path_buf(),
+        line,
+        column,
+    };
     let columns: Vec<String> = reader
         .headers()
         .map_err(|e| InputError::at(at(1, 1), e.to_string()))?
         .iter()
         .map(str::to_string)
         .collect();
-    let time = columns.iter().position(|c| c == "t").ok_or_else(|| InputError::at(at(1, 1), "no `t` column"))?;
+    let time = columns
+        .iter()
+        .position(|c| c == "t")
+        .ok_or_else(|| InputError::at(at(1, 1), "no `t` column"))?;
     let mut rows = Vec::new();
     for record in reader.records() {
-        let record = record.map_err(|e| InputError::at(at(e.position().map_or(0, |p| p.line() as usize), 1), e.to_string()))?;
+        let record = record.map_err(|e| {
+            InputError::at(
+                at(e.position().map_or(0, |p| p.line() as usize), 1),
+                e.to_string(),
+            )
+        })?;
         let line = record.position().map_or(0, |p| p.line() as usize);
         let mut row = Vec::with_capacity(columns.len());
         for (c, cell) in record.iter().enumerate() {
@@ -36,9 +53,16 @@ fn read_table(path: &Path) -> Result<Table, InputError> {
                 row.push(None);
                 continue;
             }
-            let value = cell.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
-                InputError::at(at(line, c + 1), format!("column `{}`: `{cell}` is not a finite number", columns[c]))
-            })?;
+            let value = cell
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    InputError::at(
+                        at(line, c + 1),
+                        format!("column `{}`: `{cell}` is not a finite number", columns[c]),
+                    )
+                })?;
             row.push(Some(value));
         }
         if row[time].is_none() {
@@ -47,9 +71,16 @@ fn read_table(path: &Path) -> Result<Table, InputError> {
         rows.push(row);
     }
     if rows.is_empty() {
-        return Err(InputError::at(Location::WholeFile(path.to_path_buf()), "no data rows"));
+        return Err(InputError::at(
+            Location::WholeFile(path.to_path_buf()),
+            "no data rows",
+        ));
     }
-    Ok(Table { columns, rows, time })
+    Ok(Table {
+        columns,
+        rows,
+        time,
+    })
 }
 
 /// The worst difference found in one column.
@@ -85,7 +116,10 @@ pub struct Comparison {
 impl Comparison {
     /// Whether everything is within tolerance.
     pub fn passed(&self) -> bool {
-        self.unmatched == 0 && self.matched > 0 && self.missing_columns.is_empty() && self.columns.iter().all(|c| c.passed)
+        self.unmatched == 0
+            && self.matched > 0
+            && self.missing_columns.is_empty()
+            && self.columns.iter().all(|c| c.passed)
     }
 
     /// The failing columns.
@@ -96,14 +130,28 @@ impl Comparison {
     /// A human-readable report: one line per failing column with its worst row.
     pub fn report(&self) -> String {
         let mut out = String::new();
-        let _ = writeln!(out, "{} rows matched on t, {} reference rows unmatched", self.matched, self.unmatched);
+        let _ = writeln!(
+            out,
+            "{} rows matched on t, {} reference rows unmatched",
+            self.matched, self.unmatched
+        );
         for missing in &self.missing_columns {
             let _ = writeln!(out, "FAIL {missing}: missing from the estimates");
         }
         let show = |v: Option<f64>| v.map_or_else(|| "(empty)".to_string(), |v| format!("{v}"));
         for c in self.failures() {
-            let tol = c.tolerance.map_or_else(|| "1e-9·max(1,|ref|)".to_string(), |t| format!("{t}"));
-            let _ = writeln!(out, "FAIL {}: worst |diff| = {:e} at t = {} (estimate {}, reference {}), tolerance {tol}", c.column, c.worst, c.worst_t, show(c.values.0), show(c.values.1));
+            let tol = c
+                .tolerance
+                .map_or_else(|| "1e-9·max(1,|ref|)".to_string(), |t| format!("{t}"));
+            let _ = writeln!(
+                out,
+                "FAIL {}: worst |diff| = {:e} at t = {} (estimate {}, reference {}), tolerance {tol}",
+                c.column,
+                c.worst,
+                c.worst_t,
+                show(c.values.0),
+                show(c.values.1)
+            );
         }
         if self.passed() {
             let _ = writeln!(out, "PASS: {} columns within tolerance", self.columns.len());
@@ -116,7 +164,12 @@ impl Comparison {
 pub fn parse_tolerances(args: &[String]) -> Result<BTreeMap<String, f64>, InputError> {
     args.iter()
         .map(|arg| {
-            let bad = || InputError::at(Location::Argument(format!("--tol {arg}")), "expected NAME=ABS with ABS a non-negative number");
+            let bad = || {
+                InputError::at(
+                    Location::Argument(format!("--tol {arg}")),
+                    "expected NAME=ABS with ABS a non-negative number",
+                )
+            };
             let (name, value) = arg.split_once('=').ok_or_else(bad)?;
             let value: f64 = value.trim().parse().map_err(|_| bad())?;
             if !(value >= 0.0) {
@@ -128,14 +181,22 @@ pub fn parse_tolerances(args: &[String]) -> Result<BTreeMap<String, f64>, InputE
 }
 
 /// Compares two estimates files.
-pub fn compare_files(estimates: &Path, reference: &Path, tolerances: &[String]) -> Result<Comparison, InputError> {
+pub fn compare_files(
+    estimates: &Path,
+    reference: &Path,
+    tolerances: &[String],
+) -> Result<Comparison, InputError> {
     let tolerances = parse_tolerances(tolerances)?;
     let estimate = read_table(estimates)?;
     let reference_table = read_table(reference)?;
     Ok(compare_tables(&estimate, &reference_table, &tolerances))
 }
 
-fn compare_tables(estimate: &Table, reference: &Table, tolerances: &BTreeMap<String, f64>) -> Comparison {
+fn compare_tables(
+    estimate: &Table,
+    reference: &Table,
+    tolerances: &BTreeMap<String, f64>,
+) -> Comparison {
     let default = tolerances.get("*").copied();
     let mut missing_columns = Vec::new();
     let mut pairs = Vec::new();
@@ -164,10 +225,16 @@ fn compare_tables(estimate: &Table, reference: &Table, tolerances: &BTreeMap<Str
     for row in &reference.rows {
         let t = row[reference.time].unwrap_or(f64::NAN);
         let close = |a: f64| (a - t).abs() <= 1e-9 * t.abs().max(1.0);
-        while e < estimate.rows.len() && estimate.rows[e][estimate.time].is_some_and(|te| te < t && !close(te)) {
+        while e < estimate.rows.len()
+            && estimate.rows[e][estimate.time].is_some_and(|te| te < t && !close(te))
+        {
             e += 1;
         }
-        let Some(erow) = estimate.rows.get(e).filter(|r| r[estimate.time].is_some_and(close)) else {
+        let Some(erow) = estimate
+            .rows
+            .get(e)
+            .filter(|r| r[estimate.time].is_some_and(close))
+        else {
             unmatched += 1;
             continue;
         };
@@ -190,5 +257,10 @@ fn compare_tables(estimate: &Table, reference: &Table, tolerances: &BTreeMap<Str
             result.passed &= within;
         }
     }
-    Comparison { columns: results, matched, unmatched, missing_columns }
+    Comparison {
+        columns: results,
+        matched,
+        unmatched,
+        missing_columns,
+    }
 }

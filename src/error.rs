@@ -31,7 +31,11 @@ impl Location {
         let line = before.matches('\n').count() + 1;
         let line_start = before.rfind('\n').map_or(0, |i| i + 1);
         let column = before[line_start..].chars().count() + 1;
-        Self::File { path: path.to_path_buf(), line, column }
+        Self::File {
+            path: path.to_path_buf(),
+            line,
+            column,
+        }
     }
 }
 
@@ -69,7 +73,10 @@ pub enum InputError {
 impl InputError {
     /// An [`InputError::Invalid`].
     pub fn at(location: Location, message: impl Into<String>) -> Self {
-        Self::Invalid { location, message: message.into() }
+        Self::Invalid {
+            location,
+            message: message.into(),
+        }
     }
 }
 

@@ -62,31 +62,62 @@ enum Role {
 }
 
 fn header_location(path: &Path, column: usize) -> Location {
-    Location::File { path: path.to_path_buf(), line: 1, column }
+    Location::File {
+        path: path.to_path_buf(),
+        line: 1,
+        column,
+    }
 }
 
 /// Reads an input CSV for a probe with `receivers` receivers and a scene with `states`.
-pub fn read_experiment(path: &Path, receivers: usize, states: &[&str]) -> Result<Experiment, InputError> {
-    let text = std::fs::read(path).map_err(|source| InputError::Read { path: path.to_path_buf(), source })?;
+pub fn read_experiment(
+    path: &Path,
+    receivers: usize,
+    states: &[&str],
+) -> Result<Experiment, InputError> {
+    let text = std::fs::read(path).map_err(|source| InputError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
     parse_experiment(path, &text, receivers, states)
 }
 
 /// Parses the bytes of an input CSV named `path`.
-pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&str]) -> Result<Experiment, InputError> {
-    let mut reader = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(text);
+pub fn parse_experiment(
+    path: &Path,
+    text: &[u8],
+    receivers: usize,
+    states: &[&str],
+) -> Result<Experiment, InputError> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(text);
     let csv_error = |e: csv::Error| -> InputError {
         let line = e.position().map_or(1, |p| p.line() as usize);
         let message = match e.kind() {
-            csv::ErrorKind::UnequalLengths { expected_len, len, .. } => {
+            csv::ErrorKind::UnequalLengths {
+                expected_len, len, ..
+            } => {
                 format!("ragged row: {len} fields where the header has {expected_len}")
             }
             _ => e.to_string(),
         };
-        InputError::at(Location::File { path: path.to_path_buf(), line, column: 1 }, message)
+        InputError::at(
+            Location::File {
+                path: path.to_path_buf(),
+                line,
+                column: 1,
+            },
+            message,
+        )
     };
     let headers = reader.byte_headers().map_err(csv_error)?.clone();
     if headers.is_empty() || (headers.len() == 1 && headers[0].is_empty()) {
-        return Err(InputError::at(Location::WholeFile(path.to_path_buf()), "empty file: expected a header row `t,v,omega,i1,…`"));
+        return Err(InputError::at(
+            Location::WholeFile(path.to_path_buf()),
+            "empty file: expected a header row `t,v,omega,i1,…`",
+        ));
     }
     let mut roles = Vec::with_capacity(headers.len());
     let mut names = Vec::with_capacity(headers.len());
@@ -94,15 +125,23 @@ pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&s
     for (column, raw) in headers.iter().enumerate() {
         let name = String::from_utf8_lossy(raw).trim().to_string();
         if names.contains(&name) {
-            return Err(InputError::at(header_location(path, column + 1), format!("duplicate column `{name}`")));
+            return Err(InputError::at(
+                header_location(path, column + 1),
+                format!("duplicate column `{name}`"),
+            ));
         }
         let role = match name.as_str() {
             "t" => Role::Time,
             "v" => Role::Speed,
             "omega" => Role::YawRate,
             other => {
-                let current = other.strip_prefix('i').and_then(|k| k.parse::<usize>().ok()).filter(|k| (1..=receivers).contains(k));
-                let truth = other.strip_prefix("true_").and_then(|s| states.iter().position(|n| *n == s));
+                let current = other
+                    .strip_prefix('i')
+                    .and_then(|k| k.parse::<usize>().ok())
+                    .filter(|k| (1..=receivers).contains(k));
+                let truth = other
+                    .strip_prefix("true_")
+                    .and_then(|s| states.iter().position(|n| *n == s));
                 match (current, truth) {
                     (Some(k), _) => Role::Current(k - 1),
                     (None, Some(i)) => Role::Truth(i),
@@ -119,12 +158,22 @@ pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&s
     let mut required: Vec<String> = ["t", "v", "omega"].iter().map(|s| s.to_string()).collect();
     required.extend((1..=receivers).map(|k| format!("i{k}")));
     if let Some(missing) = required.iter().find(|r| !names.contains(r)) {
-        return Err(InputError::at(header_location(path, 1), format!("missing required column `{missing}` (need t, v, omega, i1 … i{receivers})")));
+        return Err(InputError::at(
+            header_location(path, 1),
+            format!("missing required column `{missing}` (need t, v, omega, i1 … i{receivers})"),
+        ));
     }
     let truth_columns = roles.iter().filter(|r| matches!(r, Role::Truth(_))).count();
     if truth_columns != 0 && truth_columns != states.len() {
-        let missing: Vec<String> = states.iter().map(|s| format!("true_{s}")).filter(|c| !names.contains(c)).collect();
-        return Err(InputError::at(header_location(path, 1), format!("incomplete truth: missing {}", missing.join(", "))));
+        let missing: Vec<String> = states
+            .iter()
+            .map(|s| format!("true_{s}"))
+            .filter(|c| !names.contains(c))
+            .collect();
+        return Err(InputError::at(
+            header_location(path, 1),
+            format!("incomplete truth: missing {}", missing.join(", ")),
+        ));
     }
     let with_truth = truth_columns == states.len();
     let n = states.len();
@@ -144,7 +193,11 @@ pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&s
     let mut truth = vec![0.0; n];
     while reader.read_byte_record(&mut row).map_err(csv_error)? {
         let line = row.position().map_or(0, |p| p.line() as usize);
-        let at = |column: usize| Location::File { path: path.to_path_buf(), line, column: column + 1 };
+        let at = |column: usize| Location::File {
+            path: path.to_path_buf(),
+            line,
+            column: column + 1,
+        };
         let (mut t, mut v, mut omega) = (f64::NAN, f64::NAN, f64::NAN);
         let mut complete = true;
         for (column, (field, role)) in row.iter().zip(&roles).enumerate() {
@@ -152,13 +205,26 @@ pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&s
                 continue;
             }
             let text = std::str::from_utf8(field).unwrap_or("\u{fffd}");
-            let value = if text.is_empty() { None } else { Some(text.parse::<f64>()) };
+            let value = if text.is_empty() {
+                None
+            } else {
+                Some(text.parse::<f64>())
+            };
             let name = &names[column];
             let number = |value: Option<Result<f64, _>>| -> Result<f64, InputError> {
                 match value {
-                    None => Err(InputError::at(at(column), format!("column `{name}`: empty cell"))),
-                    Some(Err(_)) => Err(InputError::at(at(column), format!("column `{name}`: `{text}` is not a number"))),
-                    Some(Ok(x)) if !x.is_finite() => Err(InputError::at(at(column), format!("column `{name}`: {text} is not finite"))),
+                    None => Err(InputError::at(
+                        at(column),
+                        format!("column `{name}`: empty cell"),
+                    )),
+                    Some(Err(_)) => Err(InputError::at(
+                        at(column),
+                        format!("column `{name}`: `{text}` is not a number"),
+                    )),
+                    Some(Ok(x)) if !x.is_finite() => Err(InputError::at(
+                        at(column),
+                        format!("column `{name}`: {text} is not finite"),
+                    )),
                     Some(Ok(x)) => Ok(x),
                 }
             };
@@ -185,7 +251,10 @@ pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&s
             && t <= previous
         {
             let column = names.iter().position(|c| c == "t").unwrap_or(0);
-            return Err(InputError::at(at(column), format!("t must increase strictly: {t} follows {previous}")));
+            return Err(InputError::at(
+                at(column),
+                format!("t must increase strictly: {t} follows {previous}"),
+            ));
         }
         experiment.t.push(t);
         experiment.v.push(v);
@@ -193,7 +262,9 @@ pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&s
         if complete {
             experiment.currents.extend_from_slice(&currents);
         } else {
-            experiment.currents.extend(std::iter::repeat_n(f64::NAN, receivers));
+            experiment
+                .currents
+                .extend(std::iter::repeat_n(f64::NAN, receivers));
         }
         experiment.measured.push(complete);
         if let Some(all) = experiment.truth.as_mut() {
@@ -201,7 +272,10 @@ pub fn parse_experiment(path: &Path, text: &[u8], receivers: usize, states: &[&s
         }
     }
     if experiment.t.is_empty() {
-        return Err(InputError::at(Location::WholeFile(path.to_path_buf()), "no data rows after the header"));
+        return Err(InputError::at(
+            Location::WholeFile(path.to_path_buf()),
+            "no data rows after the header",
+        ));
     }
     Ok(experiment)
 }

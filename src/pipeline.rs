@@ -50,14 +50,23 @@ pub struct RunReport {
 
 /// The CSV a scenario runs on: `--data`, else its `data` key.
 pub fn data_path(scenario: &Scenario, data: Option<&Path>) -> Result<PathBuf, InputError> {
-    data.map(Path::to_path_buf).or_else(|| scenario.data.clone()).ok_or_else(|| {
-        InputError::at(Location::WholeFile(scenario.path.clone()), "no input CSV: give --data or set `data` in the scenario")
-    })
+    data.map(Path::to_path_buf)
+        .or_else(|| scenario.data.clone())
+        .ok_or_else(|| {
+            InputError::at(
+                Location::WholeFile(scenario.path.clone()),
+                "no input CSV: give --data or set `data` in the scenario",
+            )
+        })
 }
 
 /// Loads the experiment of a scenario.
 pub fn load_experiment(scenario: &Scenario, data: Option<&Path>) -> Result<Experiment, InputError> {
-    read_experiment(&data_path(scenario, data)?, scenario.receivers(), scenario.state_names())
+    read_experiment(
+        &data_path(scenario, data)?,
+        scenario.receivers(),
+        scenario.state_names(),
+    )
 }
 
 /// Runs one scenario end to end.
@@ -65,10 +74,22 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let started = Instant::now();
     let scenario = Scenario::load(&request.scenario, &request.overrides)?;
     let experiment = load_experiment(&scenario, request.data.as_deref())?;
-    let output = run(&scenario, &experiment, RunOptions { smooth: request.smooth })?;
-    let out_dir = request.out.clone().unwrap_or_else(|| Path::new("out").join(scenario.stem()));
+    let output = run(
+        &scenario,
+        &experiment,
+        RunOptions {
+            smooth: request.smooth,
+        },
+    )?;
+    let out_dir = request
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("out").join(scenario.stem()));
     let summary = write_outputs(&output, &out_dir, request, started)?;
-    let smoothed_summary = output.smoothed.as_ref().map(|s| Summary::of(&output, s, summary.runtime_s));
+    let smoothed_summary = output
+        .smoothed
+        .as_ref()
+        .map(|s| Summary::of(&output, s, summary.runtime_s));
     Ok(RunReport {
         scenario,
         out_dir,
@@ -81,12 +102,23 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
 }
 
 /// Writes every output of a run into `out_dir`, staged, and commits them together.
-pub fn write_outputs(output: &RunOutput, out_dir: &Path, request: &RunRequest, started: Instant) -> Result<Summary, Error> {
+pub fn write_outputs(
+    output: &RunOutput,
+    out_dir: &Path,
+    request: &RunRequest,
+    started: Instant,
+) -> Result<Summary, Error> {
     let mut staged = StagedFiles::new();
     let names = output.state_names;
-    staged.write(&out_dir.join("estimates.csv"), estimates_csv(output.scene, names, output.receivers, &output.records).as_bytes())?;
+    staged.write(
+        &out_dir.join("estimates.csv"),
+        estimates_csv(output.scene, names, output.receivers, &output.records).as_bytes(),
+    )?;
     if let Some(smoothed) = &output.smoothed {
-        staged.write(&out_dir.join("smoothed.csv"), estimates_csv(output.scene, names, output.receivers, smoothed).as_bytes())?;
+        staged.write(
+            &out_dir.join("smoothed.csv"),
+            estimates_csv(output.scene, names, output.receivers, smoothed).as_bytes(),
+        )?;
     }
     if request.recording {
         let target = out_dir.join("recording.rrd");
@@ -101,7 +133,10 @@ pub fn write_outputs(output: &RunOutput, out_dir: &Path, request: &RunRequest, s
     let summary = Summary::of(output, &output.records, started.elapsed().as_secs_f64());
     let mut json = summary.to_json();
     if let (Some(smoothed), Some(object)) = (&output.smoothed, json.as_object_mut()) {
-        object.insert("smoothed".into(), Summary::of(output, smoothed, summary.runtime_s).to_json());
+        object.insert(
+            "smoothed".into(),
+            Summary::of(output, smoothed, summary.runtime_s).to_json(),
+        );
     }
     let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Recording(e.to_string()))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;

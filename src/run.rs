@@ -81,26 +81,60 @@ impl RunOutput {
 }
 
 /// Runs the filter of the scenario over the experiment.
-pub fn run(scenario: &Scenario, experiment: &Experiment, options: RunOptions) -> Result<RunOutput, Error> {
+pub fn run(
+    scenario: &Scenario,
+    experiment: &Experiment,
+    options: RunOptions,
+) -> Result<RunOutput, Error> {
     let m = scenario.receivers();
     if experiment.receivers != m {
-        return Err(InputError::at(Location::WholeFile(experiment.path.clone()), format!("the CSV has {} receivers, the scenario {m}", experiment.receivers)).into());
+        return Err(InputError::at(
+            Location::WholeFile(experiment.path.clone()),
+            format!(
+                "the CSV has {} receivers, the scenario {m}",
+                experiment.receivers
+            ),
+        )
+        .into());
     }
     crate::with_receivers!(m, M => run_with::<M>(scenario, experiment, options),
         _ => Err(InputError::at(Location::WholeFile(scenario.path.clone()), "unsupported number of receivers").into()))
 }
 
-fn run_with<const M: usize>(scenario: &Scenario, experiment: &Experiment, options: RunOptions) -> Result<RunOutput, Error> {
-    let probe = scenario.probe::<M>().ok_or_else(|| InputError::at(Location::WholeFile(scenario.path.clone()), "electrode count mismatch"))?;
-    let model = MeasurementModel::new(probe, scenario.medium_conductivity, scenario.voltage, scenario.object_conductivity, scenario.multipole_order);
+fn run_with<const M: usize>(
+    scenario: &Scenario,
+    experiment: &Experiment,
+    options: RunOptions,
+) -> Result<RunOutput, Error> {
+    let probe = scenario.probe::<M>().ok_or_else(|| {
+        InputError::at(
+            Location::WholeFile(scenario.path.clone()),
+            "electrode count mismatch",
+        )
+    })?;
+    let model = MeasurementModel::new(
+        probe,
+        scenario.medium_conductivity,
+        scenario.voltage,
+        scenario.object_conductivity,
+        scenario.multipole_order,
+    );
     match scenario.scene {
-        SceneKind::Sphere | SceneKind::Cube => filter_record::<3, M, _>(&SphereSystem { model }, scenario, experiment, options),
-        SceneKind::Corner => filter_record::<6, M, _>(&CornerSystem { model }, scenario, experiment, options),
+        SceneKind::Sphere | SceneKind::Cube => {
+            filter_record::<3, M, _>(&SphereSystem::new(model), scenario, experiment, options)
+        }
+        SceneKind::Corner => {
+            filter_record::<6, M, _>(&CornerSystem::new(model), scenario, experiment, options)
+        }
     }
 }
 
 /// The first-order covariance of the centre c = (d cos θ, d sin θ) from the (d, θ) block of P.
-fn center_covariance<const N: usize>(p: &SMatrix<f64, N, N>, x: &SVector<f64, N>, offset: usize) -> [f64; 3] {
+fn center_covariance<const N: usize>(
+    p: &SMatrix<f64, N, N>,
+    x: &SVector<f64, N>,
+    offset: usize,
+) -> [f64; 3] {
     let (d, theta) = (x[offset], x[offset + 1]);
     let (sin, cos) = theta.sin_cos();
     let j = nalgebra::Matrix2::new(cos, -d * sin, sin, d * cos);
@@ -115,28 +149,47 @@ fn fill<const N: usize>(target: &mut [f64; MAX_STATES], values: impl Iterator<It
     }
 }
 
-fn filter_record<const N: usize, const M: usize, S>(system: &S, scenario: &Scenario, experiment: &Experiment, options: RunOptions) -> Result<RunOutput, Error>
+fn filter_record<const N: usize, const M: usize, S>(
+    system: &S,
+    scenario: &Scenario,
+    experiment: &Experiment,
+    options: RunOptions,
+) -> Result<RunOutput, Error>
 where
     S: System<N, M, Control = Control>,
 {
     let started = Instant::now();
     let f = &scenario.filter;
     let x0 = SVector::<f64, N>::from_iterator(f.initial.iter().copied());
-    let p0 = SMatrix::<f64, N, N>::from_diagonal(&SVector::from_iterator(f.initial_sd.iter().map(|s| s * s)));
-    let rm = SMatrix::<f64, M, M>::from_diagonal(&SVector::from_iterator(f.measurement_sd.iter().map(|s| s * s)));
+    let p0 = SMatrix::<f64, N, N>::from_diagonal(&SVector::from_iterator(
+        f.initial_sd.iter().map(|s| s * s),
+    ));
+    let rm = SMatrix::<f64, M, M>::from_diagonal(&SVector::from_iterator(
+        f.measurement_sd.iter().map(|s| s * s),
+    ));
     let q = SVector::<f64, N>::from_iterator(f.process_sd.iter().copied());
     let weights = SigmaWeights::new(N, f.alpha, f.beta, f.kappa);
     let mut ukf = Ukf::<N, M>::new(x0, p0, weights, rm);
     let offset = scenario.scene.sphere_offset();
     let rows = experiment.rows();
     let mut records = Vec::with_capacity(rows);
-    let mut steps: Vec<SmootherStep<N>> = if options.smooth { Vec::with_capacity(rows) } else { Vec::new() };
+    let mut steps: Vec<SmootherStep<N>> = if options.smooth {
+        Vec::with_capacity(rows)
+    } else {
+        Vec::new()
+    };
 
     for k in 0..rows {
         let t = experiment.t[k];
-        let numerical = |e: crate::filter::FilterError| Error::Numerical { row: k + 1, time: t, message: e.to_string() };
+        let numerical = |e: crate::filter::FilterError| Error::Numerical {
+            row: k + 1,
+            time: t,
+            message: e.to_string(),
+        };
         let before = ukf.projections;
-        let measurement = experiment.currents(k).map(SVector::<f64, M>::from_column_slice);
+        let measurement = experiment
+            .currents(k)
+            .map(SVector::<f64, M>::from_column_slice);
         let innovation = match &measurement {
             Some(z) => ukf.update(system, z),
             None => ukf.predict_measurement(system),
@@ -164,24 +217,41 @@ where
             projections: 0,
         };
         fill::<N>(&mut record.state, ukf.x.iter().copied());
-        fill::<N>(&mut record.sd, ukf.p.diagonal().iter().map(|v| v.max(0.0).sqrt()));
+        fill::<N>(
+            &mut record.sd,
+            ukf.p.diagonal().iter().map(|v| v.max(0.0).sqrt()),
+        );
         record.predicted[..M].copy_from_slice(innovation.predicted.as_slice());
         let (x_post, p_post) = (ukf.x, ukf.p);
         let prediction = if k + 1 < rows {
-            let control = Control { v: experiment.v[k], omega: experiment.omega[k] };
-            Some(ukf.predict(system, &control, experiment.t[k + 1] - t, &q).map_err(numerical)?)
+            let control = Control {
+                v: experiment.v[k],
+                omega: experiment.omega[k],
+            };
+            Some(
+                ukf.predict(system, &control, experiment.t[k + 1] - t, &q)
+                    .map_err(numerical)?,
+            )
         } else {
             None
         };
         record.projections = (ukf.projections - before) as u32;
         records.push(record);
         if options.smooth {
-            steps.push(SmootherStep { x: x_post, p: p_post, prediction });
+            steps.push(SmootherStep {
+                x: x_post,
+                p: p_post,
+                prediction,
+            });
         }
     }
 
     let smoothed = if options.smooth {
-        rts_smooth(system, &mut steps).map_err(|e| Error::Numerical { row: 1, time: experiment.t[0], message: format!("smoother: {e}") })?;
+        rts_smooth(system, &mut steps).map_err(|e| Error::Numerical {
+            row: 1,
+            time: experiment.t[0],
+            message: format!("smoother: {e}"),
+        })?;
         Some(
             records
                 .iter()
@@ -189,7 +259,10 @@ where
                 .map(|(record, step)| {
                     let mut r = *record;
                     fill::<N>(&mut r.state, step.x.iter().copied());
-                    fill::<N>(&mut r.sd, step.p.diagonal().iter().map(|v| v.max(0.0).sqrt()));
+                    fill::<N>(
+                        &mut r.sd,
+                        step.p.diagonal().iter().map(|v| v.max(0.0).sqrt()),
+                    );
                     r.center_covariance = center_covariance(&step.p, &step.x, offset);
                     r
                 })
@@ -216,7 +289,11 @@ where
 /// Estimate minus truth, angles wrapped to (−π, π].
 pub fn state_error(scene: SceneKind, index: usize, estimate: f64, truth: f64) -> f64 {
     let e = estimate - truth;
-    if scene.is_angle(index) { wrap_angle(e) } else { e }
+    if scene.is_angle(index) {
+        wrap_angle(e)
+    } else {
+        e
+    }
 }
 
 /// Distance between the estimated and the true object centres (m).

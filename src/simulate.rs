@@ -30,15 +30,37 @@ pub fn segment_control(settings: &SimulateSettings, t: f64) -> (f64, f64) {
 /// Simulates the scenario's record with the seed `seed` (default: the scenario's).
 pub fn simulate(scenario: &Scenario, seed: Option<u64>) -> Result<Experiment, InputError> {
     let whole = || Location::WholeFile(scenario.path.clone());
-    let settings = scenario.simulate.as_ref().ok_or_else(|| InputError::at(whole(), "`elocate simulate` needs a [simulate] block"))?;
-    let truth = scenario.truth.as_ref().ok_or_else(|| InputError::at(whole(), "`elocate simulate` needs [truth] initial"))?;
+    let settings = scenario
+        .simulate
+        .as_ref()
+        .ok_or_else(|| InputError::at(whole(), "`elocate simulate` needs a [simulate] block"))?;
+    let truth = scenario
+        .truth
+        .as_ref()
+        .ok_or_else(|| InputError::at(whole(), "`elocate simulate` needs [truth] initial"))?;
     crate::with_receivers!(scenario.receivers(), M => simulate_with::<M>(scenario, settings, truth, seed.unwrap_or(settings.seed)),
         _ => Err(InputError::at(whole(), "unsupported number of receivers")))
 }
 
-fn simulate_with<const M: usize>(scenario: &Scenario, settings: &SimulateSettings, truth: &[f64], seed: u64) -> Result<Experiment, InputError> {
-    let probe = scenario.probe::<M>().ok_or_else(|| InputError::at(Location::WholeFile(scenario.path.clone()), "electrode count mismatch"))?;
-    let model = MeasurementModel::new(probe, scenario.medium_conductivity, scenario.voltage, scenario.object_conductivity, scenario.multipole_order);
+fn simulate_with<const M: usize>(
+    scenario: &Scenario,
+    settings: &SimulateSettings,
+    truth: &[f64],
+    seed: u64,
+) -> Result<Experiment, InputError> {
+    let probe = scenario.probe::<M>().ok_or_else(|| {
+        InputError::at(
+            Location::WholeFile(scenario.path.clone()),
+            "electrode count mismatch",
+        )
+    })?;
+    let model = MeasurementModel::new(
+        probe,
+        scenario.medium_conductivity,
+        scenario.voltage,
+        scenario.object_conductivity,
+        scenario.multipole_order,
+    );
     let total: f64 = settings.segments.iter().map(|s| s.duration).sum();
     let last_row = (total / settings.dt).round() as usize;
     let rows = last_row + 1;
@@ -50,18 +72,31 @@ fn simulate_with<const M: usize>(scenario: &Scenario, settings: &SimulateSetting
     // the sensor frame at t = 0 otherwise.
     let (mut pose, corner_world) = match scenario.scene {
         SceneKind::Corner => (
-            Pose { position: Vector2::zeros(), heading: truth[2] },
+            Pose {
+                position: Vector2::zeros(),
+                heading: truth[2],
+            },
             Some((truth[0], truth[1])),
         ),
-        SceneKind::Sphere | SceneKind::Cube => (Pose { position: Vector2::zeros(), heading: 0.0 }, None),
+        SceneKind::Sphere | SceneKind::Cube => (
+            Pose {
+                position: Vector2::zeros(),
+                heading: 0.0,
+            },
+            None,
+        ),
     };
     let sphere_sensor = Sphere::from_polar(truth[o], truth[o + 1], truth[o + 2]);
     let sphere_world = pose.sensor_to_world(&sphere_sensor.center);
     let radius = truth[o + 2];
 
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let noise = Normal::new(0.0, settings.noise_sd)
-        .map_err(|e| InputError::at(Location::WholeFile(scenario.path.clone()), format!("simulate.noise_sd: {e}")))?;
+    let noise = Normal::new(0.0, settings.noise_sd).map_err(|e| {
+        InputError::at(
+            Location::WholeFile(scenario.path.clone()),
+            format!("simulate.noise_sd: {e}"),
+        )
+    })?;
 
     let mut experiment = Experiment {
         path: scenario.path.with_extension("csv"),
@@ -82,21 +117,34 @@ fn simulate_with<const M: usize>(scenario: &Scenario, settings: &SimulateSetting
         state[o] = center.norm();
         state[o + 1] = wrap_angle(center.y.atan2(center.x));
         state[o + 2] = radius;
-        let corner = corner_world.map(|(wx, wy)| Corner { dx: wx - pose.position.x, dy: wy - pose.position.y, theta_c: wrap_angle(pose.heading) });
+        let corner = corner_world.map(|(wx, wy)| Corner {
+            dx: wx - pose.position.x,
+            dy: wy - pose.position.y,
+            theta_c: wrap_angle(pose.heading),
+        });
         if let Some(c) = &corner {
             state[0] = c.dx;
             state[1] = c.dy;
             state[2] = c.theta_c;
         }
         let sphere = Sphere { center, radius };
-        let currents = model.currents(Some(&sphere), corner.as_ref()).ok_or_else(|| {
-            InputError::at(Location::WholeFile(scenario.path.clone()), format!("the simulated geometry at t = {t} s is outside the model's domain"))
-        })?;
+        let currents = model
+            .currents(Some(&sphere), corner.as_ref())
+            .ok_or_else(|| {
+                InputError::at(
+                    Location::WholeFile(scenario.path.clone()),
+                    format!("the simulated geometry at t = {t} s is outside the model's domain"),
+                )
+            })?;
         experiment.t.push(t);
         experiment.v.push(v);
         experiment.omega.push(omega);
         for i in currents.iter() {
-            let noisy = if settings.noise_sd > 0.0 { i + noise.sample(&mut rng) } else { *i };
+            let noisy = if settings.noise_sd > 0.0 {
+                i + noise.sample(&mut rng)
+            } else {
+                *i
+            };
             experiment.currents.push(noisy);
         }
         if let Some(all) = experiment.truth.as_mut() {

@@ -20,7 +20,8 @@ fn relative_error(a: f64, b: f64, scale: f64) -> f64 {
 
 #[test]
 fn all_conformance_cases_match_to_1e_9_relative() {
-    let text = std::fs::read_to_string(repo("tests/data/measurement.json")).expect("conformance file");
+    let text =
+        std::fs::read_to_string(repo("tests/data/measurement.json")).expect("conformance file");
     let data: Value = serde_json::from_str(&text).expect("json");
     let cases = data["cases"].as_array().expect("cases");
     assert_eq!(cases.len(), 13);
@@ -33,9 +34,18 @@ fn all_conformance_cases_match_to_1e_9_relative() {
             .map(|e| Electrode::new(number(&e["x"]), number(&e["y"]), number(&e["radius"])))
             .collect();
         let sphere = case.get("sphere").map(|s| {
-            (number(&s["d"]), number(&s["theta"]), number(&s["a"]), ObjectConductivity::from_value(number(&s["conductivity"])))
+            (
+                number(&s["d"]),
+                number(&s["theta"]),
+                number(&s["a"]),
+                ObjectConductivity::from_value(number(&s["conductivity"])),
+            )
         });
-        let corner = case.get("walls").map(|w| Corner { dx: number(&w["dx"]), dy: number(&w["dy"]), theta_c: number(&w["theta_c"]) });
+        let corner = case.get("walls").map(|w| Corner {
+            dx: number(&w["dx"]),
+            dy: number(&w["dy"]),
+            theta_c: number(&w["theta_c"]),
+        });
         let geometry = Geometry {
             sphere,
             corner,
@@ -44,14 +54,30 @@ fn all_conformance_cases_match_to_1e_9_relative() {
             voltage: number(&case["voltage"]),
         };
         let (r, i) = evaluate(&electrodes, &geometry);
-        let expected_r: Vec<f64> = case["resistance"].as_array().unwrap().iter().flat_map(|row| row.as_array().unwrap().iter().map(number)).collect();
-        let expected_i: Vec<f64> = case["currents"].as_array().unwrap().iter().map(number).collect();
+        let expected_r: Vec<f64> = case["resistance"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(number))
+            .collect();
+        let expected_i: Vec<f64> = case["currents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(number)
+            .collect();
         assert_eq!(r.len(), expected_r.len(), "{name}");
         for (k, (a, b)) in r.iter().zip(&expected_r).enumerate() {
-            assert!(relative_error(*a, *b, b.abs()) < 1e-9, "{name}: R[{k}] = {a}, expected {b}");
+            assert!(
+                relative_error(*a, *b, b.abs()) < 1e-9,
+                "{name}: R[{k}] = {a}, expected {b}"
+            );
         }
         for (k, (a, b)) in i.iter().zip(&expected_i).enumerate() {
-            assert!(relative_error(*a, *b, b.abs()) < 1e-9, "{name}: I[{k}] = {a}, expected {b}");
+            assert!(
+                relative_error(*a, *b, b.abs()) < 1e-9,
+                "{name}: I[{k}] = {a}, expected {b}"
+            );
         }
     }
 }

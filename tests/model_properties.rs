@@ -11,8 +11,18 @@ use std::f64::consts::PI;
 
 const INSULATOR: ObjectConductivity = ObjectConductivity::Finite(0.0);
 
-fn geometry(sphere: Option<(f64, f64, f64, ObjectConductivity)>, corner: Option<Corner>, order: usize) -> Geometry {
-    Geometry { sphere, corner, order, medium: 0.04, voltage: 5.0 }
+fn geometry(
+    sphere: Option<(f64, f64, f64, ObjectConductivity)>,
+    corner: Option<Corner>,
+    order: usize,
+) -> Geometry {
+    Geometry {
+        sphere,
+        corner,
+        order,
+        medium: 0.04,
+        voltage: 5.0,
+    }
 }
 
 #[test]
@@ -20,8 +30,20 @@ fn resistance_is_symmetric_positive_definite() {
     let cases = [
         geometry(None, None, 1),
         geometry(Some((0.08, 0.9, 0.03, INSULATOR)), None, 8),
-        geometry(Some((0.07, -2.0, 0.025, ObjectConductivity::Perfect)), None, 8),
-        geometry(Some((0.1, 0.4, 0.02, ObjectConductivity::Finite(0.3))), Some(Corner { dx: 0.15, dy: 0.12, theta_c: 0.7 }), 4),
+        geometry(
+            Some((0.07, -2.0, 0.025, ObjectConductivity::Perfect)),
+            None,
+            8,
+        ),
+        geometry(
+            Some((0.1, 0.4, 0.02, ObjectConductivity::Finite(0.3))),
+            Some(Corner {
+                dx: 0.15,
+                dy: 0.12,
+                theta_c: 0.7,
+            }),
+            4,
+        ),
     ];
     for g in cases {
         let (r, _) = evaluate(&default_electrodes(), &g);
@@ -29,7 +51,11 @@ fn resistance_is_symmetric_positive_definite() {
         // Reciprocity: the transfer resistance from a to b equals that from b to a.
         assert_relative_eq!(r, r.transpose(), max_relative = 1e-14);
         let eigen = r.symmetric_eigen();
-        assert!(eigen.eigenvalues.iter().all(|l| *l > 0.0), "{:?}", eigen.eigenvalues);
+        assert!(
+            eigen.eigenvalues.iter().all(|l| *l > 0.0),
+            "{:?}",
+            eigen.eigenvalues
+        );
     }
 }
 
@@ -45,7 +71,15 @@ fn a_sphere_far_away_leaves_the_basal_currents() {
 #[test]
 fn walls_far_away_have_no_effect() {
     let basal = default_currents(None, None, 1);
-    let far = default_currents(None, Some(Corner { dx: 1e4, dy: 1e4, theta_c: 0.3 }), 1);
+    let far = default_currents(
+        None,
+        Some(Corner {
+            dx: 1e4,
+            dy: 1e4,
+            theta_c: 0.3,
+        }),
+        1,
+    );
     for (a, b) in far.iter().zip(&basal) {
         assert_relative_eq!(a, b, max_relative = 1e-8);
     }
@@ -60,22 +94,56 @@ fn insulators_lower_and_conductors_raise_the_total_current() {
     let basal = total(default_currents(None, None, 8));
     for order in [1, 8] {
         for theta in [0.5, 1.2, 2.5, -1.0] {
-            let insulating = total(default_currents(Some((0.1, theta, 0.03, INSULATOR)), None, order));
-            let conducting = total(default_currents(Some((0.1, theta, 0.03, ObjectConductivity::Perfect)), None, order));
-            let resistive = total(default_currents(Some((0.1, theta, 0.03, ObjectConductivity::Finite(0.01))), None, order));
-            let metallic = total(default_currents(Some((0.1, theta, 0.03, ObjectConductivity::Finite(4.0))), None, order));
-            assert!(insulating < basal && resistive < basal, "L = {order}, θ = {theta}");
-            assert!(conducting > basal && metallic > basal && metallic < conducting, "L = {order}, θ = {theta}");
+            let insulating = total(default_currents(
+                Some((0.1, theta, 0.03, INSULATOR)),
+                None,
+                order,
+            ));
+            let conducting = total(default_currents(
+                Some((0.1, theta, 0.03, ObjectConductivity::Perfect)),
+                None,
+                order,
+            ));
+            let resistive = total(default_currents(
+                Some((0.1, theta, 0.03, ObjectConductivity::Finite(0.01))),
+                None,
+                order,
+            ));
+            let metallic = total(default_currents(
+                Some((0.1, theta, 0.03, ObjectConductivity::Finite(4.0))),
+                None,
+                order,
+            ));
+            assert!(
+                insulating < basal && resistive < basal,
+                "L = {order}, θ = {theta}"
+            );
+            assert!(
+                conducting > basal && metallic > basal && metallic < conducting,
+                "L = {order}, θ = {theta}"
+            );
         }
     }
-    let walled = total(default_currents(None, Some(Corner { dx: 0.15, dy: 0.1, theta_c: 0.0 }), 1));
+    let walled = total(default_currents(
+        None,
+        Some(Corner {
+            dx: 0.15,
+            dy: 0.1,
+            theta_c: 0.0,
+        }),
+        1,
+    ));
     assert!(walled < basal);
 }
 
 #[test]
 fn a_sphere_matching_the_water_changes_nothing() {
     let basal = default_currents(None, None, 8);
-    let matched = default_currents(Some((0.08, 1.0, 0.03, ObjectConductivity::Finite(0.04))), None, 8);
+    let matched = default_currents(
+        Some((0.08, 1.0, 0.03, ObjectConductivity::Finite(0.04))),
+        None,
+        8,
+    );
     for (a, b) in matched.iter().zip(&basal) {
         assert_relative_eq!(a, b, max_relative = 1e-15);
     }
@@ -91,12 +159,22 @@ fn order_one_equals_the_dipole_formula() {
     let c = nalgebra::Vector2::new(d * f64::cos(theta), d * f64::sin(theta));
     let kernel = |i: usize, j: usize| {
         let (ui, uj) = (electrodes[i].position - c, electrodes[j].position - c);
-        let free = if i == j { 1.0 / electrodes[i].radius } else { 1.0 / (electrodes[i].position - electrodes[j].position).norm() };
-        (free - chi * a.powi(3) * ui.dot(&uj) / (ui.norm().powi(3) * uj.norm().powi(3))) / (4.0 * PI * gamma)
+        let free = if i == j {
+            1.0 / electrodes[i].radius
+        } else {
+            1.0 / (electrodes[i].position - electrodes[j].position).norm()
+        };
+        (free - chi * a.powi(3) * ui.dot(&uj) / (ui.norm().powi(3) * uj.norm().powi(3)))
+            / (4.0 * PI * gamma)
     };
-    let r = nalgebra::Matrix3::from_fn(|p, q| kernel(0, 0) - kernel(p + 1, 0) - kernel(0, q + 1) + kernel(p + 1, q + 1));
+    let r = nalgebra::Matrix3::from_fn(|p, q| {
+        kernel(0, 0) - kernel(p + 1, 0) - kernel(0, q + 1) + kernel(p + 1, q + 1)
+    });
     let expected = r.cholesky().unwrap().solve(&nalgebra::Vector3::repeat(5.0));
-    let (_, currents) = evaluate(&electrodes, &geometry(Some((d, theta, a, ObjectConductivity::Finite(gs))), None, 1));
+    let (_, currents) = evaluate(
+        &electrodes,
+        &geometry(Some((d, theta, a, ObjectConductivity::Finite(gs))), None, 1),
+    );
     for (got, want) in currents.iter().zip(expected.iter()) {
         assert_relative_eq!(got, want, max_relative = 1e-13);
     }
@@ -106,15 +184,30 @@ fn order_one_equals_the_dipole_formula() {
 fn the_multipole_series_converges_as_the_order_grows() {
     let basal = default_currents(None, None, 1);
     let sphere = Some((0.06, 1.4, 0.03, INSULATOR));
-    let perturbation = |order| -> Vec<f64> { default_currents(sphere, None, order).iter().zip(&basal).map(|(i, b)| i - b).collect() };
+    let perturbation = |order| -> Vec<f64> {
+        default_currents(sphere, None, order)
+            .iter()
+            .zip(&basal)
+            .map(|(i, b)| i - b)
+            .collect()
+    };
     let reference = perturbation(60);
-    let distance = |order| perturbation(order).iter().zip(&reference).map(|(p, r)| (p - r).abs()).fold(0.0, f64::max);
+    let distance = |order| {
+        perturbation(order)
+            .iter()
+            .zip(&reference)
+            .map(|(p, r)| (p - r).abs())
+            .fold(0.0, f64::max)
+    };
     let errors: Vec<f64> = [1, 2, 4, 8, 16, 32].iter().map(|&l| distance(l)).collect();
     for pair in errors.windows(2) {
         assert!(pair[1] < pair[0], "{errors:?}");
     }
     let scale = reference.iter().map(|p| p.abs()).fold(0.0, f64::max);
-    assert!(errors[3] / scale < 0.01, "L = 8 within 1 % of L = 60: {errors:?}");
+    assert!(
+        errors[3] / scale < 0.01,
+        "L = 8 within 1 % of L = 60: {errors:?}"
+    );
     assert!(errors[5] / scale < 1e-6, "{errors:?}");
 }
 
@@ -139,7 +232,13 @@ fn a_lateral_pair_breaks_the_mirror_symmetry() {
         Electrode::new(0.02, -0.008, 0.004),
         Electrode::new(0.1, 0.0, 0.0089),
     ];
-    let currents = |theta: f64| evaluate(&electrodes, &geometry(Some((0.1, theta, 0.025, INSULATOR)), None, 8)).1;
+    let currents = |theta: f64| {
+        evaluate(
+            &electrodes,
+            &geometry(Some((0.1, theta, 0.025, INSULATOR)), None, 8),
+        )
+        .1
+    };
     let (left, right) = (currents(1.0), currents(-1.0));
     // The pair sees the side: the receivers swap roles...
     assert_relative_eq!(left[0], right[1], max_relative = 1e-12);

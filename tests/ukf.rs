@@ -33,7 +33,12 @@ impl System<3, 2> for Linear {
 /// the bound is 1e-6 over the 60 steps.
 #[test]
 fn on_a_linear_gaussian_model_the_ukf_is_the_kalman_filter() {
-    for (alpha, beta, kappa, tolerance) in [(1.0, 2.0, 0.0, 1e-9), (0.5, 0.0, 1.0, 1e-9), (0.1, 2.0, 0.0, 1e-9), (1e-3, 2.0, 0.0, 1e-6)] {
+    for (alpha, beta, kappa, tolerance) in [
+        (1.0, 2.0, 0.0, 1e-9),
+        (0.5, 0.0, 1.0, 1e-9),
+        (0.1, 2.0, 0.0, 1e-9),
+        (1e-3, 2.0, 0.0, 1e-6),
+    ] {
         let x0 = Vector3::new(0.3, -0.1, 2.0);
         let p0 = Matrix3::from_diagonal(&Vector3::new(0.5, 0.2, 1.0));
         let rm = Matrix2::from_diagonal(&Vector2::new(0.01, 0.04));
@@ -84,7 +89,12 @@ impl System<1, 2> for Rotating {
 
 #[test]
 fn angles_wrap_when_the_bearing_crosses_pi() {
-    let mut ukf = Ukf::<1, 2>::new(SVector::<f64, 1>::new(3.0), SMatrix::<f64, 1, 1>::new(0.01), SigmaWeights::new(1, 1.0, 2.0, 0.0), Matrix2::identity() * 1e-4);
+    let mut ukf = Ukf::<1, 2>::new(
+        SVector::<f64, 1>::new(3.0),
+        SMatrix::<f64, 1, 1>::new(0.01),
+        SigmaWeights::new(1, 1.0, 2.0, 0.0),
+        Matrix2::identity() * 1e-4,
+    );
     let mut truth: f64 = 3.0;
     let mut crossed = false;
     for _ in 0..40 {
@@ -94,7 +104,8 @@ fn angles_wrap_when_the_bearing_crosses_pi() {
         let error = elocate::model::wrap_angle(ukf.x[0] - truth);
         assert!(error.abs() < 0.02, "error {error} at θ = {truth}");
         crossed |= ukf.x[0] < 0.0;
-        ukf.predict(&Rotating, &0.5, 0.1, &SVector::<f64, 1>::new(0.01)).unwrap();
+        ukf.predict(&Rotating, &0.5, 0.1, &SVector::<f64, 1>::new(0.01))
+            .unwrap();
         truth = elocate::model::wrap_angle(truth + 0.05);
         // The prior variance must stay small: a mean taken across the cut would blow it up.
         assert!(ukf.p[(0, 0)] < 0.02, "P = {}", ukf.p[(0, 0)]);
@@ -123,11 +134,20 @@ impl System<1, 1> for Bounded {
 #[test]
 fn sigma_points_outside_the_domain_are_projected_and_counted() {
     // Mean 1.2 with sd 1: with α = 1, n = 1, the sigma points are 1.2 ± 1, one of them outside.
-    let mut ukf = Ukf::<1, 1>::new(SVector::<f64, 1>::new(1.2), SMatrix::<f64, 1, 1>::new(1.0), SigmaWeights::new(1, 1.0, 2.0, 0.0), SMatrix::<f64, 1, 1>::new(1e-2));
+    let mut ukf = Ukf::<1, 1>::new(
+        SVector::<f64, 1>::new(1.2),
+        SMatrix::<f64, 1, 1>::new(1.0),
+        SigmaWeights::new(1, 1.0, 2.0, 0.0),
+        SMatrix::<f64, 1, 1>::new(1e-2),
+    );
     let innovation = ukf.update(&Bounded, &SVector::<f64, 1>::new(0.1)).unwrap();
     assert!(ukf.projections >= 1);
     // ẑ = Σ W h(proj χ) with weights Wm0 = 0, Wi = 1/2: (ln 2.2 + ln 1)/2.
-    assert_relative_eq!(innovation.predicted[0], 0.5 * 2.2_f64.ln(), max_relative = 1e-12);
+    assert_relative_eq!(
+        innovation.predicted[0],
+        0.5 * 2.2_f64.ln(),
+        max_relative = 1e-12
+    );
     assert!(ukf.x[0] >= 1.0);
 }
 
@@ -135,11 +155,26 @@ fn sigma_points_outside_the_domain_are_projected_and_counted() {
 fn an_indefinite_covariance_is_repaired_or_reported() {
     // Indefinite by 1e-9: symmetrising and a small jitter make it positive definite.
     let p0 = Matrix3::new(1.0, 1.0 + 1e-9, 0.0, 1.0 + 1e-9, 1.0, 0.0, 0.0, 0.0, 1.0);
-    let mut ukf = Ukf::<3, 2>::new(Vector3::zeros(), p0, SigmaWeights::new(3, 1.0, 2.0, 0.0), Matrix2::identity() * 0.01);
+    let mut ukf = Ukf::<3, 2>::new(
+        Vector3::zeros(),
+        p0,
+        SigmaWeights::new(3, 1.0, 2.0, 0.0),
+        Matrix2::identity() * 0.01,
+    );
     ukf.update(&Linear, &Vector2::new(0.1, 0.2)).unwrap();
     assert_eq!(ukf.repairs, 1);
     assert!(ukf.p.cholesky().is_some());
-    let mut broken = Ukf::<1, 1>::new(SVector::<f64, 1>::new(2.0), SMatrix::<f64, 1, 1>::new(-1.0), SigmaWeights::new(1, 1.0, 2.0, 0.0), SMatrix::<f64, 1, 1>::new(1e-2));
-    let error = broken.update(&Bounded, &SVector::<f64, 1>::new(0.7)).unwrap_err();
-    assert!(error.to_string().contains("not positive definite"), "{error}");
+    let mut broken = Ukf::<1, 1>::new(
+        SVector::<f64, 1>::new(2.0),
+        SMatrix::<f64, 1, 1>::new(-1.0),
+        SigmaWeights::new(1, 1.0, 2.0, 0.0),
+        SMatrix::<f64, 1, 1>::new(1e-2),
+    );
+    let error = broken
+        .update(&Bounded, &SVector::<f64, 1>::new(0.7))
+        .unwrap_err();
+    assert!(
+        error.to_string().contains("not positive definite"),
+        "{error}"
+    );
 }

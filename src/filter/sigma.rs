@@ -58,6 +58,11 @@ impl<const N: usize> SigmaPoints<N> {
             plus.column_mut(i).axpy(1.0, x, 1.0);
             minus.column_mut(i).axpy(1.0, x, 1.0);
         }
-        Self { center: *x, plus, minus, offsets }
+        Self {
+            center: *x,
+            plus,
+            minus,
+            offsets,
+        }
     }
 }

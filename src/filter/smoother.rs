@@ -27,8 +27,13 @@ pub fn rts_smooth<const N: usize, const M: usize, S: System<N, M>>(
     for k in (0..steps.len().saturating_sub(1)).rev() {
         let next = steps[k + 1];
         let step = &mut steps[k];
-        let Some(prediction) = step.prediction else { continue };
-        let cholesky = prediction.p.cholesky().ok_or(FilterError::NotPositiveDefinite("predicted"))?;
+        let Some(prediction) = step.prediction else {
+            continue;
+        };
+        let cholesky = prediction
+            .p
+            .cholesky()
+            .ok_or(FilterError::NotPositiveDefinite("predicted"))?;
         // G = D P̄⁻¹, i.e. Gᵀ = P̄⁻¹ Dᵀ (P̄ symmetric).
         let gain = cholesky.solve(&prediction.cross.transpose()).transpose();
         let mut difference = next.x - prediction.x;

@@ -77,7 +77,11 @@ fn mean_about_center<const D: usize, const N: usize>(
         let mut sum = 0.0;
         for i in 0..N {
             let (dp, dm) = (plus[(r, i)] - c, minus[(r, i)] - c);
-            sum += if is_angle(r) { wrap_angle(dp) + wrap_angle(dm) } else { dp + dm };
+            sum += if is_angle(r) {
+                wrap_angle(dp) + wrap_angle(dm)
+            } else {
+                dp + dm
+            };
         }
         let mean = c + w.wi * sum;
         if is_angle(r) { wrap_angle(mean) } else { mean }
@@ -120,8 +124,20 @@ fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
 
 impl<const N: usize, const M: usize> Ukf<N, M> {
     /// A filter starting at x₀ with covariance P₀.
-    pub fn new(x0: SVector<f64, N>, p0: SMatrix<f64, N, N>, weights: SigmaWeights, rm: SMatrix<f64, M, M>) -> Self {
-        Self { x: x0, p: p0, weights, rm, projections: 0, repairs: 0 }
+    pub fn new(
+        x0: SVector<f64, N>,
+        p0: SMatrix<f64, N, N>,
+        weights: SigmaWeights,
+        rm: SMatrix<f64, M, M>,
+    ) -> Self {
+        Self {
+            x: x0,
+            p: p0,
+            weights,
+            rm,
+            projections: 0,
+            repairs: 0,
+        }
     }
 
     /// The lower Cholesky factor of P. A P that is not positive definite is symmetrised and given
@@ -166,12 +182,23 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         &mut self,
         system: &S,
         which: &'static str,
-    ) -> Result<(SigmaPoints<N>, SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>), FilterError> {
+    ) -> Result<
+        (
+            SigmaPoints<N>,
+            SVector<f64, M>,
+            SMatrix<f64, M, N>,
+            SMatrix<f64, M, N>,
+        ),
+        FilterError,
+    > {
         let l = self.factor(which)?;
         let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
         let observe = |ukf: &mut Self, x: &SVector<f64, N>| {
             let p = ukf.projected(system, x);
-            system.observe(&p).filter(all_finite).ok_or(FilterError::MeasurementUndefined)
+            system
+                .observe(&p)
+                .filter(all_finite)
+                .ok_or(FilterError::MeasurementUndefined)
         };
         let z0 = observe(self, &sigma.center)?;
         let mut zp = SMatrix::<f64, M, N>::zeros();
@@ -184,18 +211,29 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     }
 
     /// ẑ and S at the current (predicted) estimate, without a measurement: a missing row.
-    pub fn predict_measurement<S: System<N, M>>(&mut self, system: &S) -> Result<Innovation<M>, FilterError> {
+    pub fn predict_measurement<S: System<N, M>>(
+        &mut self,
+        system: &S,
+    ) -> Result<Innovation<M>, FilterError> {
         let (_, z0, zp, zm) = self.observe_sigma(system, "predicted")?;
         let w = self.weights;
         let zhat = mean_about_center(&w, &z0, &zp, &zm, |_| false);
         let (d0, dp, dm) = deviations(&zhat, &z0, &zp, &zm, |_| false);
         let s = weighted_covariance(&w, &d0, &dp, &dm) + self.rm;
-        Ok(Innovation { predicted: zhat, covariance: s, nis: None })
+        Ok(Innovation {
+            predicted: zhat,
+            covariance: s,
+            nis: None,
+        })
     }
 
     /// Measurement update with z (SPEC §4): K = C S⁻¹, x = x̄ + K(z − ẑ), P = P̄ − K S Kᵀ, and
     /// the posterior mean projected onto the physical domain.
-    pub fn update<S: System<N, M>>(&mut self, system: &S, z: &SVector<f64, M>) -> Result<Innovation<M>, FilterError> {
+    pub fn update<S: System<N, M>>(
+        &mut self,
+        system: &S,
+        z: &SVector<f64, M>,
+    ) -> Result<Innovation<M>, FilterError> {
         let (sigma, z0, zp, zm) = self.observe_sigma(system, "predicted")?;
         let w = self.weights;
         let zhat = mean_about_center(&w, &z0, &zp, &zm, |_| false);
@@ -203,7 +241,9 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         let s = weighted_covariance(&w, &d0, &dp, &dm) + self.rm;
         // C = Σ Wc (χ_i − x̄)(Z_i − ẑ)ᵀ; χ_{±i} − x̄ = ±γL_i and the centre term vanishes.
         let c = sigma.offsets * (dp - dm).transpose() * w.wi;
-        let cholesky = s.cholesky().ok_or(FilterError::NotPositiveDefinite("innovation"))?;
+        let cholesky = s
+            .cholesky()
+            .ok_or(FilterError::NotPositiveDefinite("innovation"))?;
         let gain = cholesky.solve(&c.transpose()).transpose();
         let innovation = z - zhat;
         let nis = innovation.dot(&cholesky.solve(&innovation));
@@ -223,7 +263,11 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         }
         self.x = x;
         self.p = p;
-        Ok(Innovation { predicted: zhat, covariance: s, nis: Some(nis) })
+        Ok(Innovation {
+            predicted: zhat,
+            covariance: s,
+            nis: Some(nis),
+        })
     }
 
     /// Time update with control u over Δt: x̄ = Σ Wm f(proj(χ_i)), P̄ = Σ Wc (·)(·)ᵀ + diag(q²) Δt.
@@ -236,7 +280,9 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     ) -> Result<Prediction<N>, FilterError> {
         let l = self.factor("posterior")?;
         let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
-        let propagate = |ukf: &mut Self, x: &SVector<f64, N>| system.propagate(&ukf.projected(system, x), control, dt);
+        let propagate = |ukf: &mut Self, x: &SVector<f64, N>| {
+            system.propagate(&ukf.projected(system, x), control, dt)
+        };
         let x0 = propagate(self, &sigma.center);
         let mut xp = SMatrix::<f64, N, N>::zeros();
         let mut xm = SMatrix::<f64, N, N>::zeros();
@@ -259,6 +305,10 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         let cross = sigma.offsets * (dp - dm).transpose() * w.wi;
         self.x = x_pred;
         self.p = p_pred;
-        Ok(Prediction { x: x_pred, p: p_pred, cross })
+        Ok(Prediction {
+            x: x_pred,
+            p: p_pred,
+            cross,
+        })
     }
 }

@@ -15,7 +15,10 @@ pub struct Electrode {
 impl Electrode {
     /// An electrode centred at (x, y) with radius r.
     pub fn new(x: f64, y: f64, radius: f64) -> Self {
-        Self { position: Vector2::new(x, y), radius }
+        Self {
+            position: Vector2::new(x, y),
+            radius,
+        }
     }
 }
 
@@ -33,12 +36,19 @@ impl<const M: usize> Probe<M> {
     pub fn from_slice(electrodes: &[Electrode]) -> Option<Self> {
         let (emitter, rest) = electrodes.split_first()?;
         let receivers: [Electrode; M] = rest.try_into().ok()?;
-        Some(Self { emitter: *emitter, receivers })
+        Some(Self {
+            emitter: *emitter,
+            receivers,
+        })
     }
 
     /// Electrode i (0 is the emitter).
     pub fn electrode(&self, i: usize) -> &Electrode {
-        if i == 0 { &self.emitter } else { &self.receivers[i - 1] }
+        if i == 0 {
+            &self.emitter
+        } else {
+            &self.receivers[i - 1]
+        }
     }
 
     /// All M + 1 electrodes, E0 first.
@@ -59,7 +69,11 @@ pub enum ObjectConductivity {
 impl ObjectConductivity {
     /// From a TOML number, where `inf` is the perfect conductor.
     pub fn from_value(value: f64) -> Self {
-        if value.is_infinite() { Self::Perfect } else { Self::Finite(value) }
+        if value.is_infinite() {
+            Self::Perfect
+        } else {
+            Self::Finite(value)
+        }
     }
 
     /// Multipole coefficient κ_l = l(γ − γs) / (l γs + (l + 1) γ), and −1 for a perfect conductor.
@@ -92,7 +106,10 @@ pub struct Sphere {
 impl Sphere {
     /// The sphere of the state (d, θ, a): c = (d cos θ, d sin θ).
     pub fn from_polar(d: f64, theta: f64, radius: f64) -> Self {
-        Self { center: Vector2::new(d * theta.cos(), d * theta.sin()), radius }
+        Self {
+            center: Vector2::new(d * theta.cos(), d * theta.sin()),
+            radius,
+        }
     }
 }
 
@@ -109,9 +126,14 @@ pub struct Corner {
 }
 
 impl Corner {
+    /// Rot(θc), sensor frame to corner frame.
+    pub fn rotation(&self) -> Rotation2<f64> {
+        Rotation2::new(self.theta_c)
+    }
+
     /// P = Rot(θc) p: a sensor-frame point in the corner frame.
     pub fn to_corner_frame(&self, p: &Vector2<f64>) -> Vector2<f64> {
-        Rotation2::new(self.theta_c) * p
+        self.rotation() * p
     }
 
     /// The inverse map, corner frame to sensor frame: p = Rot(−θc) P.
@@ -122,10 +144,11 @@ impl Corner {
     /// Smallest margin, over electrodes, of `min(dx − X_i, dy − Y_i) − r_i`; negative when an
     /// electrode pokes through a wall (SPEC §4 domain: every electrode at least its radius inside).
     pub fn clearance<const M: usize>(&self, probe: &Probe<M>) -> f64 {
+        let rotation = self.rotation();
         probe
             .electrodes()
             .map(|e| {
-                let p = self.to_corner_frame(&e.position);
+                let p = rotation * e.position;
                 (self.dx - p.x).min(self.dy - p.y) - e.radius
             })
             .fold(f64::INFINITY, f64::min)

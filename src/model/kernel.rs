@@ -34,7 +34,10 @@ pub(crate) fn per_electrode<T: Copy, const M: usize>(
     probe: &Probe<M>,
     f: impl Fn(&Electrode) -> T,
 ) -> (T, [T; M]) {
-    (f(&probe.emitter), std::array::from_fn(|a| f(&probe.receivers[a])))
+    (
+        f(&probe.emitter),
+        std::array::from_fn(|a| f(&probe.receivers[a])),
+    )
 }
 
 /// Free-space term A reduced to R: K_ii = 1/(4πγ r_i), K_ij = 1/(4πγ |p_i − p_j|).
@@ -45,51 +48,76 @@ pub fn free_space_resistance<const M: usize>(
     let (e0, es) = per_electrode(probe, |e| *e);
     let scale = 1.0 / (4.0 * PI * medium_conductivity);
     reduce_pairs(e0, &es, |ei, ej, same| {
-        if same { 1.0 / ei.radius } else { 1.0 / (ei.position - ej.position).norm() }
+        if same {
+            1.0 / ei.radius
+        } else {
+            1.0 / (ei.position - ej.position).norm()
+        }
     }) * scale
 }
 
-/// Sphere term S reduced to R with multipole coefficients `kappa[l − 1]` = κ_l, l = 1..L:
-/// K^S_ij = (1/4πγ) Σ_l κ_l a^{2l+1} P_l(û_i·û_j) / (|u_i||u_j|)^{l+1}, u_i = p_i − c.
-/// Written as (a/(|u_i||u_j|)) Σ_l κ_l s^l P_l(x) with s = a²/(|u_i||u_j|) and Bonnet's
-/// recurrence (l+1) P_{l+1} = (2l+1) x P_l − l P_{l−1}.
+/// Bonnet's recurrence coefficients for P_{l+1} = A_l x P_l − B_l P_{l−1}:
+/// A_l = (2l + 1)/(l + 1), B_l = l/(l + 1), indexed by l (entry 0 unused).
+pub(crate) fn legendre_coefficients<const K: usize>() -> ([f64; K], [f64; K]) {
+    let mut a = [0.0; K];
+    let mut b = [0.0; K];
+    for l in 1..K {
+        let lf = l as f64;
+        a[l] = (2.0 * lf + 1.0) / (lf + 1.0);
+        b[l] = lf / (lf + 1.0);
+    }
+    (a, b)
+}
+/// Sphere term S reduced to R with multipole coefficients `kappa[l − 1]` = κ_l, l = 1..L, and
+/// Bonnet coefficients `bonnet` (from [`legendre_coefficients`], at least L long):
+/// K^S_ij = (1/4πγ) Σ_l κ_l a^{2l+1} P_l(û_i·û_j) / (|u_i||u_j|)^{l+1}, u_i = p_i − c,
+/// written as (a/(|u_i||u_j|)) Σ_l κ_l s^l P_l(x) with s = a²/(|u_i||u_j|) and x = û_i·û_j.
+/// For L = 1 this is the dipole κ_1 a³ w_i·w_j with w = u/|u|³.
 pub(crate) fn sphere_resistance_with_kappa<const M: usize>(
     probe: &Probe<M>,
     medium_conductivity: f64,
     sphere: &Sphere,
     kappa: &[f64],
+    bonnet: (&[f64], &[f64]),
 ) -> SMatrix<f64, M, M> {
     let a = sphere.radius;
     let scale = 1.0 / (4.0 * PI * medium_conductivity);
+    if let [kappa1] = kappa {
+        let (w0, ws) = per_electrode(probe, |e| {
+            let u: Vector2<f64> = e.position - sphere.center;
+            let n2 = u.norm_squared();
+            u / (n2 * n2.sqrt())
+        });
+        let k = kappa1 * a * a * a * scale;
+        return reduce_pairs(w0, &ws, |wi, wj, _| wi.dot(&wj)) * k;
+    }
     let (u0, us) = per_electrode(probe, |e| {
         let u: Vector2<f64> = e.position - sphere.center;
-        let norm = u.norm();
-        (u / norm, norm)
+        let inverse = 1.0 / u.norm();
+        (u * inverse, inverse)
     });
-    if let [kappa1] = kappa {
-        // Dipole: K^S_ij = κ_1 a³ (û_i·û_j) / (|u_i|²|u_j|²).
-        let k = kappa1 * a * a * a * scale;
-        return reduce_pairs(u0, &us, |(ui, ni), (uj, nj), _| ui.dot(&uj) / (ni * ni * nj * nj)) * k;
-    }
-    reduce_pairs(u0, &us, |(ui, ni), (uj, nj), _| {
+    let (coefficient_a, coefficient_b) = bonnet;
+    let a2 = a * a;
+    // Pairs run one after another; the recurrence of each is a short dependent chain.
+    reduce_pairs(u0, &us, |(ui, inv_i), (uj, inv_j), _| {
         let x = ui.dot(&uj);
-        let rr = ni * nj;
-        let s = a * a / rr;
+        let inv_rr = inv_i * inv_j;
+        let s = a2 * inv_rr;
         let (mut p_prev, mut p) = (1.0, x);
         let mut s_l = s;
         let mut sum = kappa[0] * s * x;
-        for (l, kappa_next) in kappa.iter().enumerate().skip(1) {
-            let l = l as f64;
-            let p_next = ((2.0 * l + 1.0) * x * p - l * p_prev) / (l + 1.0);
+        for l in 1..kappa.len() {
+            let p_next = coefficient_a[l] * x * p - coefficient_b[l] * p_prev;
             s_l *= s;
-            sum += kappa_next * s_l * p_next;
+            sum += kappa[l] * s_l * p_next;
             p_prev = p;
             p = p_next;
         }
-        a / rr * sum
+        a * inv_rr * sum
     }) * scale
 }
-
+/// Most electrodes a probe may have (E0 and up to 8 receivers).
+pub const MAX_ELECTRODES: usize = 9;
 /// Sphere term S reduced to R for a sphere of conductivity `conductivity` truncated at
 /// multipole order `order` (L ≥ 1; L = 1 is the paper's dipole).
 pub fn sphere_resistance<const M: usize>(
@@ -99,10 +127,17 @@ pub fn sphere_resistance<const M: usize>(
     conductivity: ObjectConductivity,
     order: usize,
 ) -> SMatrix<f64, M, M> {
-    let kappa: Vec<f64> = (1..=order.max(1))
+    let order = order.max(1);
+    let kappa: Vec<f64> = (1..=order)
         .map(|l| conductivity.kappa(l, medium_conductivity))
         .collect();
-    sphere_resistance_with_kappa(probe, medium_conductivity, sphere, &kappa)
+    let (a, b): (Vec<f64>, Vec<f64>) = (0..order)
+        .map(|l| {
+            let lf = l as f64;
+            ((2.0 * lf + 1.0) / (lf + 1.0), lf / (lf + 1.0))
+        })
+        .unzip();
+    sphere_resistance_with_kappa(probe, medium_conductivity, sphere, &kappa, (&a, &b))
 }
 
 /// Insulating walls by the method of images, reduced to R. With P_i = Rot(θc) p_i, the images of
@@ -115,17 +150,22 @@ pub fn wall_resistance<const M: usize>(
 ) -> SMatrix<f64, M, M> {
     let scale = 1.0 / (4.0 * PI * medium_conductivity);
     // Per electrode: its corner-frame position and its offsets ξ = X − dx, η = Y − dy.
+    let rotation = corner.rotation();
     let (p0, ps) = per_electrode(probe, |e| {
-        let p = corner.to_corner_frame(&e.position);
+        let p = rotation * e.position;
         (p.x, p.y, p.x - corner.dx, p.y - corner.dy)
     });
-    reduce_pairs(p0, &ps, |(xi, yi, off_xi, off_yi), (xj, yj, off_xj, off_yj), _| {
-        let sx = off_xi + off_xj;
-        let sy = off_yi + off_yj;
-        let dx = xi - xj;
-        let dy = yi - yj;
-        1.0 / (sx * sx + dy * dy).sqrt()
-            + 1.0 / (dx * dx + sy * sy).sqrt()
-            + 1.0 / (sx * sx + sy * sy).sqrt()
-    }) * scale
+    reduce_pairs(
+        p0,
+        &ps,
+        |(xi, yi, off_xi, off_yi), (xj, yj, off_xj, off_yj), _| {
+            let sx = off_xi + off_xj;
+            let sy = off_yi + off_yj;
+            let dx = xi - xj;
+            let dy = yi - yj;
+            1.0 / (sx * sx + dy * dy).sqrt()
+                + 1.0 / (dx * dx + sy * sy).sqrt()
+                + 1.0 / (sx * sx + sy * sy).sqrt()
+        },
+    ) * scale
 }

@@ -3,7 +3,9 @@
 //! allocates nothing.
 
 use super::geometry::{Corner, ObjectConductivity, Probe, Sphere};
-use super::kernel::{free_space_resistance, sphere_resistance_with_kappa, wall_resistance};
+use super::kernel::{
+    free_space_resistance, legendre_coefficients, sphere_resistance_with_kappa, wall_resistance,
+};
 use nalgebra::{SMatrix, SVector};
 
 /// Largest supported `multipole_order`.
@@ -15,8 +17,51 @@ pub fn currents_from_resistance<const M: usize>(
     resistance: SMatrix<f64, M, M>,
     voltage: f64,
 ) -> Option<SVector<f64, M>> {
-    let cholesky = resistance.cholesky()?;
-    Some(cholesky.solve(&SVector::<f64, M>::repeat(voltage)))
+    solve_spd(resistance, SVector::<f64, M>::repeat(voltage))
+}
+
+/// Solves A x = b for a small symmetric positive definite A by an in-place Cholesky
+/// factorisation A = L Lᵀ (lower triangle of A read) and two triangular solves; `None` when a
+/// pivot is not positive. Plain loops over fixed sizes: faster than the generic decomposition
+/// for the 1–8 receivers of a probe.
+pub fn solve_spd<const M: usize>(
+    mut a: SMatrix<f64, M, M>,
+    mut b: SVector<f64, M>,
+) -> Option<SVector<f64, M>> {
+    for j in 0..M {
+        let mut pivot = a[(j, j)];
+        for k in 0..j {
+            pivot -= a[(j, k)] * a[(j, k)];
+        }
+        if !(pivot > 0.0) {
+            return None;
+        }
+        let l_jj = pivot.sqrt();
+        a[(j, j)] = l_jj;
+        let inverse = 1.0 / l_jj;
+        for i in j + 1..M {
+            let mut v = a[(i, j)];
+            for k in 0..j {
+                v -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = v * inverse;
+        }
+    }
+    for i in 0..M {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= a[(i, k)] * b[k];
+        }
+        b[i] = v / a[(i, i)];
+    }
+    for i in (0..M).rev() {
+        let mut v = b[i];
+        for k in i + 1..M {
+            v -= a[(k, i)] * b[k];
+        }
+        b[i] = v / a[(i, i)];
+    }
+    Some(b)
 }
 
 /// A probe in a medium with a given object conductivity and multipole order: evaluates R and I
@@ -34,6 +79,7 @@ pub struct MeasurementModel<const M: usize> {
     /// Multipole order L.
     pub order: usize,
     kappa: [f64; MAX_MULTIPOLE_ORDER],
+    bonnet: ([f64; MAX_MULTIPOLE_ORDER], [f64; MAX_MULTIPOLE_ORDER]),
     free_space: SMatrix<f64, M, M>,
 }
 
@@ -52,7 +98,17 @@ impl<const M: usize> MeasurementModel<M> {
             *k = object_conductivity.kappa(l + 1, medium_conductivity);
         }
         let free_space = free_space_resistance(&probe, medium_conductivity);
-        Self { probe, medium_conductivity, voltage, object_conductivity, order, kappa, free_space }
+        let bonnet = legendre_coefficients();
+        Self {
+            probe,
+            medium_conductivity,
+            voltage,
+            object_conductivity,
+            order,
+            kappa,
+            bonnet,
+            free_space,
+        }
     }
 
     /// κ_1..κ_L.
@@ -66,10 +122,20 @@ impl<const M: usize> MeasurementModel<M> {
     }
 
     /// R = A + S + Wx + Wy + C for an optional sphere and an optional corner.
-    pub fn resistance(&self, sphere: Option<&Sphere>, corner: Option<&Corner>) -> SMatrix<f64, M, M> {
+    pub fn resistance(
+        &self,
+        sphere: Option<&Sphere>,
+        corner: Option<&Corner>,
+    ) -> SMatrix<f64, M, M> {
         let mut r = self.free_space;
         if let Some(sphere) = sphere {
-            r += sphere_resistance_with_kappa(&self.probe, self.medium_conductivity, sphere, self.kappa());
+            r += sphere_resistance_with_kappa(
+                &self.probe,
+                self.medium_conductivity,
+                sphere,
+                self.kappa(),
+                (&self.bonnet.0, &self.bonnet.1),
+            );
         }
         if let Some(corner) = corner {
             r += wall_resistance(&self.probe, self.medium_conductivity, corner);
@@ -78,7 +144,11 @@ impl<const M: usize> MeasurementModel<M> {
     }
 
     /// I = R⁻¹ (U·1); `None` if R is not positive definite (a geometry far outside the model's domain).
-    pub fn currents(&self, sphere: Option<&Sphere>, corner: Option<&Corner>) -> Option<SVector<f64, M>> {
+    pub fn currents(
+        &self,
+        sphere: Option<&Sphere>,
+        corner: Option<&Corner>,
+    ) -> Option<SVector<f64, M>> {
         currents_from_resistance(self.resistance(sphere, corner), self.voltage)
     }
 

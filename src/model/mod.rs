@@ -17,7 +17,11 @@ pub use motion::{Pose, unicycle_step};
 pub fn wrap_angle(angle: f64) -> f64 {
     use std::f64::consts::PI;
     let wrapped = angle - 2.0 * PI * ((angle - PI) / (2.0 * PI)).ceil();
-    if wrapped <= -PI { wrapped + 2.0 * PI } else { wrapped }
+    if wrapped <= -PI {
+        wrapped + 2.0 * PI
+    } else {
+        wrapped
+    }
 }
 
 #[cfg(test)]

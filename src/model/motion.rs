@@ -34,10 +34,17 @@ pub fn unicycle_step(pose: &Pose, v: f64, omega: f64, dt: f64) -> Pose {
     let turn = omega * dt;
     // The chord of the arc: length V Δt sinc(ωΔt/2), along the mean heading ψ + ωΔt/2.
     let half = 0.5 * turn;
-    let sinc = if half.abs() < 1e-4 { 1.0 - half * half / 6.0 } else { half.sin() / half };
+    let sinc = if half.abs() < 1e-4 {
+        1.0 - half * half / 6.0
+    } else {
+        half.sin() / half
+    };
     let mid = psi + half;
     let displacement = Vector2::new(mid.cos(), mid.sin()) * (v * dt * sinc);
-    Pose { position: pose.position + displacement, heading: wrap_angle(psi + turn) }
+    Pose {
+        position: pose.position + displacement,
+        heading: wrap_angle(psi + turn),
+    }
 }
 
 /// Euler step of the sphere state (SPEC §3, CCW bearing):
@@ -49,7 +56,14 @@ pub fn sphere_euler_step(d: f64, theta: f64, v: f64, omega: f64, dt: f64) -> (f6
 
 /// Euler step of the wall state (SPEC §3): dx⁺ = dx − V cos θc Δt; dy⁺ = dy − V sin θc Δt;
 /// θc⁺ = θc + ω Δt.
-pub fn corner_euler_step(dx: f64, dy: f64, theta_c: f64, v: f64, omega: f64, dt: f64) -> (f64, f64, f64) {
+pub fn corner_euler_step(
+    dx: f64,
+    dy: f64,
+    theta_c: f64,
+    v: f64,
+    omega: f64,
+    dt: f64,
+) -> (f64, f64, f64) {
     let (sin, cos) = theta_c.sin_cos();
     (dx - v * cos * dt, dy - v * sin * dt, theta_c + omega * dt)
 }

@@ -11,7 +11,10 @@ pub struct StagedFiles {
 }
 
 fn write_error(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Write { path: path.to_path_buf(), source }
+    move |source| Error::Write {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 impl StagedFiles {
@@ -22,9 +25,14 @@ impl StagedFiles {
 
     /// The temporary path that will become `target`.
     pub fn temporary_for(&mut self, target: &Path) -> Result<PathBuf, Error> {
-        let folder = target.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let folder = target
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         std::fs::create_dir_all(folder).map_err(write_error(folder))?;
-        let name = target.file_name().map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
+        let name = target
+            .file_name()
+            .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
         let temporary = folder.join(format!(".{name}.{}.tmp", std::process::id()));
         self.staged.push((temporary.clone(), target.to_path_buf()));
         Ok(temporary)

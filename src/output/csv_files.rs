@@ -15,7 +15,12 @@ fn header(line: &mut String, names: impl Iterator<Item = String>) {
 }
 
 /// The text of `estimates.csv` for the records of a run.
-pub fn estimates_csv(scene: SceneKind, names: &[&str], receivers: usize, records: &[StepRecord]) -> String {
+pub fn estimates_csv(
+    scene: SceneKind,
+    names: &[&str],
+    receivers: usize,
+    records: &[StepRecord],
+) -> String {
     let n = names.len();
     let with_truth = records.first().is_some_and(|r| r.truth.is_some());
     let mut out = String::with_capacity(records.len() * (n * 3 + receivers + 4) * 22);
@@ -31,7 +36,11 @@ pub fn estimates_csv(scene: SceneKind, names: &[&str], receivers: usize, records
     header(&mut out, columns.into_iter());
     for r in records {
         let _ = write!(out, "{}", r.t);
-        for v in r.state[..n].iter().chain(&r.sd[..n]).chain(&r.predicted[..receivers]) {
+        for v in r.state[..n]
+            .iter()
+            .chain(&r.sd[..n])
+            .chain(&r.predicted[..receivers])
+        {
             let _ = write!(out, ",{v}");
         }
         out.push(',');
@@ -42,7 +51,11 @@ pub fn estimates_csv(scene: SceneKind, names: &[&str], receivers: usize, records
             for i in 0..n {
                 let _ = write!(out, ",{}", state_error(scene, i, r.state[i], truth[i]));
             }
-            let _ = write!(out, ",{}", position_error(scene, &r.state[..n], &truth[..n]));
+            let _ = write!(
+                out,
+                ",{}",
+                position_error(scene, &r.state[..n], &truth[..n])
+            );
         }
         out.push('\n');
     }
@@ -60,7 +73,11 @@ pub fn experiment_csv(experiment: &Experiment, names: &[&str]) -> String {
     }
     header(&mut out, columns.into_iter());
     for k in 0..experiment.rows() {
-        let _ = write!(out, "{},{},{}", experiment.t[k], experiment.v[k], experiment.omega[k]);
+        let _ = write!(
+            out,
+            "{},{},{}",
+            experiment.t[k], experiment.v[k], experiment.omega[k]
+        );
         match experiment.currents(k) {
             Some(currents) => currents.iter().for_each(|i| {
                 let _ = write!(out, ",{i}");

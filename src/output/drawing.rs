@@ -26,16 +26,29 @@ pub fn radius(scene: SceneKind, state: &[f64]) -> f64 {
 }
 
 /// The k-σ ellipse of a centre with covariance (var x, var y, cov xy), as a closed polygon.
-pub fn confidence_ellipse(center: Vector2<f64>, covariance: [f64; 3], k: f64, segments: usize) -> Vec<Point> {
+pub fn confidence_ellipse(
+    center: Vector2<f64>,
+    covariance: [f64; 3],
+    k: f64,
+    segments: usize,
+) -> Vec<Point> {
     let [sxx, syy, sxy] = covariance;
     let m = nalgebra::Matrix2::new(sxx, sxy, sxy, syy);
     let eigen = m.symmetric_eigen();
     let axes = eigen.eigenvectors;
-    let half: Vec<f64> = eigen.eigenvalues.iter().map(|l| k * l.max(0.0).sqrt()).collect();
+    let half: Vec<f64> = eigen
+        .eigenvalues
+        .iter()
+        .map(|l| k * l.max(0.0).sqrt())
+        .collect();
     (0..=segments)
         .map(|i| {
             let phi = std::f64::consts::TAU * i as f64 / segments as f64;
-            point(center + axes.column(0) * (half[0] * phi.cos()) + axes.column(1) * (half[1] * phi.sin()))
+            point(
+                center
+                    + axes.column(0) * (half[0] * phi.cos())
+                    + axes.column(1) * (half[1] * phi.sin()),
+            )
         })
         .collect()
 }
@@ -43,10 +56,16 @@ pub fn confidence_ellipse(center: Vector2<f64>, covariance: [f64; 3], k: f64, se
 /// A closed square of side `side` centred at `center`, turned by `angle`.
 pub fn square(center: Vector2<f64>, side: f64, angle: f64) -> Vec<Point> {
     let r = Rotation2::new(angle);
-    [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0)]
-        .iter()
-        .map(|(x, y)| point(center + r * Vector2::new(x * side / 2.0, y * side / 2.0)))
-        .collect()
+    [
+        (-1.0, -1.0),
+        (1.0, -1.0),
+        (1.0, 1.0),
+        (-1.0, 1.0),
+        (-1.0, -1.0),
+    ]
+    .iter()
+    .map(|(x, y)| point(center + r * Vector2::new(x * side / 2.0, y * side / 2.0)))
+    .collect()
 }
 
 /// Walls x (X = dx) and y (Y = dy) of a corner state as two segments in the sensor frame,
@@ -55,15 +74,24 @@ pub fn walls_in_sensor_frame(dx: f64, dy: f64, theta_c: f64, length: f64) -> [Ve
     let back = Rotation2::new(-theta_c);
     let corner = Vector2::new(dx, dy);
     [
-        vec![point(back * corner), point(back * Vector2::new(dx, dy - length))],
-        vec![point(back * corner), point(back * Vector2::new(dx - length, dy))],
+        vec![
+            point(back * corner),
+            point(back * Vector2::new(dx, dy - length)),
+        ],
+        vec![
+            point(back * corner),
+            point(back * Vector2::new(dx - length, dy)),
+        ],
     ]
 }
 
 /// The sensor's pose at every row by exact unicycle motion from (0, 0, heading 0): the world
 /// frame of the sphere and cube scenes (the sensor frame at t = 0).
 pub fn dead_reckoned_poses(records: &[StepRecord]) -> Vec<Pose> {
-    let mut pose = Pose { position: Vector2::zeros(), heading: 0.0 };
+    let mut pose = Pose {
+        position: Vector2::zeros(),
+        heading: 0.0,
+    };
     let mut poses = Vec::with_capacity(records.len());
     for (k, r) in records.iter().enumerate() {
         poses.push(pose);
@@ -77,7 +105,10 @@ pub fn dead_reckoned_poses(records: &[StepRecord]) -> Vec<Pose> {
 /// The sensor pose of a corner state in the corner-anchored frame (the corner at the origin,
 /// walls along X = 0 and Y = 0): position (−dx, −dy), heading θc.
 pub fn corner_frame_pose(state: &[f64]) -> Pose {
-    Pose { position: Vector2::new(-state[0], -state[1]), heading: state[2] }
+    Pose {
+        position: Vector2::new(-state[0], -state[1]),
+        heading: state[2],
+    }
 }
 
 /// The world-frame poses of a run for its estimate (and, for truth, from the truth columns):
@@ -87,7 +118,13 @@ pub fn world_poses(output: &RunOutput, truth: bool) -> Vec<Pose> {
         SceneKind::Corner => output
             .records
             .iter()
-            .map(|r| corner_frame_pose(if truth { r.truth.as_ref().map_or(&r.state, |t| t) } else { &r.state }))
+            .map(|r| {
+                corner_frame_pose(if truth {
+                    r.truth.as_ref().map_or(&r.state, |t| t)
+                } else {
+                    &r.state
+                })
+            })
             .collect(),
         SceneKind::Sphere | SceneKind::Cube => dead_reckoned_poses(&output.records),
     }

@@ -35,20 +35,36 @@ pub fn blueprint(output: &RunOutput) -> Blueprint {
     let states: Vec<rerun::blueprint::ContainerLike> = output
         .state_names
         .iter()
-        .map(|n| TimeSeriesView::new(*n).with_origin(format!("/state/{n}")).into())
+        .map(|n| {
+            TimeSeriesView::new(*n)
+                .with_origin(format!("/state/{n}"))
+                .into()
+        })
         .collect();
     Blueprint::new(Horizontal::new([
         Vertical::new([
-            Spatial2DView::new("Scene (sensor frame)").with_origin("/sensor").into(),
-            Spatial2DView::new(if output.scene == SceneKind::Corner { "Corner frame" } else { "World frame" }).with_origin("/world").into(),
+            Spatial2DView::new("Scene (sensor frame)")
+                .with_origin("/sensor")
+                .into(),
+            Spatial2DView::new(if output.scene == SceneKind::Corner {
+                "Corner frame"
+            } else {
+                "World frame"
+            })
+            .with_origin("/world")
+            .into(),
         ])
         .with_row_shares([3.0, 2.0])
         .into(),
         Vertical::new(states).into(),
         Vertical::new([
-            TimeSeriesView::new("Currents (A)").with_origin("/currents").into(),
+            TimeSeriesView::new("Currents (A)")
+                .with_origin("/currents")
+                .into(),
             TimeSeriesView::new("NIS").with_origin("/nis").into(),
-            TimeSeriesView::new("Projections").with_origin("/filter").into(),
+            TimeSeriesView::new("Projections")
+                .with_origin("/filter")
+                .into(),
         ])
         .into(),
     ]))
@@ -69,13 +85,37 @@ pub fn write_recording(output: &RunOutput, path: &Path) -> Result<(), Error> {
 
 /// A recording id unique to this run: process id and wall-clock nanoseconds.
 fn uuid_like() -> String {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
     format!("{:x}-{nanos:x}", std::process::id())
 }
 
-fn series(rec: &RecordingStream, path: &str, name: &str, color: u32, width: f32, times: &TimeColumn, values: Vec<f64>) -> Result<(), Error> {
-    rec.log_static(path, &rerun::SeriesLines::new().with_names([name]).with_colors([color]).with_widths([width])).map_err(failed)?;
-    rec.send_columns(path, [times.clone()], rerun::Scalars::new(values).columns_of_unit_batches().map_err(failed)?).map_err(failed)
+fn series(
+    rec: &RecordingStream,
+    path: &str,
+    name: &str,
+    color: u32,
+    width: f32,
+    times: &TimeColumn,
+    values: Vec<f64>,
+) -> Result<(), Error> {
+    rec.log_static(
+        path,
+        &rerun::SeriesLines::new()
+            .with_names([name])
+            .with_colors([color])
+            .with_widths([width]),
+    )
+    .map_err(failed)?;
+    rec.send_columns(
+        path,
+        [times.clone()],
+        rerun::Scalars::new(values)
+            .columns_of_unit_batches()
+            .map_err(failed)?,
+    )
+    .map_err(failed)
 }
 
 /// Logs a run into `rec` (any sink: file, memory).
@@ -87,50 +127,175 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
 
     for (i, name) in output.state_names.iter().enumerate() {
         let base = format!("state/{name}");
-        series(rec, &format!("{base}/estimate"), name, ESTIMATE, 2.0, &times, records.iter().map(|r| r.state[i]).collect())?;
-        series(rec, &format!("{base}/upper"), &format!("{name} + σ"), BAND, 1.0, &times, records.iter().map(|r| r.state[i] + r.sd[i]).collect())?;
-        series(rec, &format!("{base}/lower"), &format!("{name} − σ"), BAND, 1.0, &times, records.iter().map(|r| r.state[i] - r.sd[i]).collect())?;
+        series(
+            rec,
+            &format!("{base}/estimate"),
+            name,
+            ESTIMATE,
+            2.0,
+            &times,
+            records.iter().map(|r| r.state[i]).collect(),
+        )?;
+        series(
+            rec,
+            &format!("{base}/upper"),
+            &format!("{name} + σ"),
+            BAND,
+            1.0,
+            &times,
+            records.iter().map(|r| r.state[i] + r.sd[i]).collect(),
+        )?;
+        series(
+            rec,
+            &format!("{base}/lower"),
+            &format!("{name} − σ"),
+            BAND,
+            1.0,
+            &times,
+            records.iter().map(|r| r.state[i] - r.sd[i]).collect(),
+        )?;
         if has_truth {
-            series(rec, &format!("{base}/truth"), &format!("true {name}"), TRUTH, 1.5, &times, records.iter().map(|r| r.truth.map_or(0.0, |t| t[i])).collect())?;
+            series(
+                rec,
+                &format!("{base}/truth"),
+                &format!("true {name}"),
+                TRUTH,
+                1.5,
+                &times,
+                records
+                    .iter()
+                    .map(|r| r.truth.map_or(0.0, |t| t[i]))
+                    .collect(),
+            )?;
         }
     }
     for k in 0..output.receivers {
         let base = format!("currents/i{}", k + 1);
-        series(rec, &format!("{base}/predicted"), &format!("predicted i{}", k + 1), ESTIMATE, 1.5, &times, records.iter().map(|r| r.predicted[k]).collect())?;
+        series(
+            rec,
+            &format!("{base}/predicted"),
+            &format!("predicted i{}", k + 1),
+            ESTIMATE,
+            1.5,
+            &times,
+            records.iter().map(|r| r.predicted[k]).collect(),
+        )?;
         // Measured currents: rows without a measurement are left out of this series only.
-        let measured: Vec<(f64, f64)> = records.iter().filter_map(|r| r.measured.map(|m| (r.t, m[k]))).collect();
+        let measured: Vec<(f64, f64)> = records
+            .iter()
+            .filter_map(|r| r.measured.map(|m| (r.t, m[k])))
+            .collect();
         let measured_times = TimeColumn::new_duration_secs("time", measured.iter().map(|m| m.0));
-        series(rec, &format!("{base}/measured"), &format!("measured i{}", k + 1), MEASURED, 1.0, &measured_times, measured.iter().map(|m| m.1).collect())?;
+        series(
+            rec,
+            &format!("{base}/measured"),
+            &format!("measured i{}", k + 1),
+            MEASURED,
+            1.0,
+            &measured_times,
+            measured.iter().map(|m| m.1).collect(),
+        )?;
     }
-    let nis: Vec<(f64, f64)> = records.iter().filter_map(|r| r.nis.map(|v| (r.t, v))).collect();
+    let nis: Vec<(f64, f64)> = records
+        .iter()
+        .filter_map(|r| r.nis.map(|v| (r.t, v)))
+        .collect();
     let nis_times = TimeColumn::new_duration_secs("time", nis.iter().map(|v| v.0));
-    series(rec, "nis/value", "NIS", ESTIMATE, 1.5, &nis_times, nis.iter().map(|v| v.1).collect())?;
+    series(
+        rec,
+        "nis/value",
+        "NIS",
+        ESTIMATE,
+        1.5,
+        &nis_times,
+        nis.iter().map(|v| v.1).collect(),
+    )?;
     let (lower, upper) = drawing::chi_square_95(output.receivers);
-    series(rec, "nis/lower95", "χ² 2.5 %", TRUTH, 1.0, &times, vec![lower; records.len()])?;
-    series(rec, "nis/upper95", "χ² 97.5 %", TRUTH, 1.0, &times, vec![upper; records.len()])?;
-    series(rec, "filter/projections", "projections per row", MEASURED, 1.5, &times, records.iter().map(|r| f64::from(r.projections)).collect())?;
+    series(
+        rec,
+        "nis/lower95",
+        "χ² 2.5 %",
+        TRUTH,
+        1.0,
+        &times,
+        vec![lower; records.len()],
+    )?;
+    series(
+        rec,
+        "nis/upper95",
+        "χ² 97.5 %",
+        TRUTH,
+        1.0,
+        &times,
+        vec![upper; records.len()],
+    )?;
+    series(
+        rec,
+        "filter/projections",
+        "projections per row",
+        MEASURED,
+        1.5,
+        &times,
+        records.iter().map(|r| f64::from(r.projections)).collect(),
+    )?;
     for r in records.iter().filter(|r| r.projections > 0) {
         rec.set_duration_secs("time", r.t);
-        rec.log("filter/events", &rerun::TextLog::new(format!("{} projection(s) onto the physical domain", r.projections)).with_level(rerun::TextLogLevel::DEBUG)).map_err(failed)?;
+        rec.log(
+            "filter/events",
+            &rerun::TextLog::new(format!(
+                "{} projection(s) onto the physical domain",
+                r.projections
+            ))
+            .with_level(rerun::TextLogLevel::DEBUG),
+        )
+        .map_err(failed)?;
     }
     log_scene(rec, output, n, has_truth)
 }
 
-fn log_scene(rec: &RecordingStream, output: &RunOutput, n: usize, has_truth: bool) -> Result<(), Error> {
+fn log_scene(
+    rec: &RecordingStream,
+    output: &RunOutput,
+    n: usize,
+    has_truth: bool,
+) -> Result<(), Error> {
     let scene = output.scene;
     let records = &output.records;
     // The probe: its body as a line along the axis, its electrodes as labelled points.
     let xs: Vec<f64> = output.electrodes.iter().map(|e| e.position.x).collect();
-    let (xmin, xmax) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(*x), b.max(*x)));
+    let (xmin, xmax) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(*x), b.max(*x))
+        });
     let body = [[xmin as f32 - 0.01, 0.0], [xmax as f32 + 0.01, 0.0]];
-    rec.log_static("sensor/body", &rerun::LineStrips2D::new([body]).with_colors([PROBE]).with_radii([0.004])).map_err(failed)?;
-    let labels: Vec<String> = (0..output.electrodes.len()).map(|i| if i == 0 { "E0 (emitter)".into() } else { format!("E{i}") }).collect();
+    rec.log_static(
+        "sensor/body",
+        &rerun::LineStrips2D::new([body])
+            .with_colors([PROBE])
+            .with_radii([0.004]),
+    )
+    .map_err(failed)?;
+    let labels: Vec<String> = (0..output.electrodes.len())
+        .map(|i| {
+            if i == 0 {
+                "E0 (emitter)".into()
+            } else {
+                format!("E{i}")
+            }
+        })
+        .collect();
     rec.log_static(
         "sensor/electrodes",
-        &rerun::Points2D::new(output.electrodes.iter().map(|e| [e.position.x as f32, e.position.y as f32]))
-            .with_radii(output.electrodes.iter().map(|e| e.radius as f32))
-            .with_colors((0..output.electrodes.len()).map(|i| if i == 0 { EMITTER } else { PROBE }))
-            .with_labels(labels),
+        &rerun::Points2D::new(
+            output
+                .electrodes
+                .iter()
+                .map(|e| [e.position.x as f32, e.position.y as f32]),
+        )
+        .with_radii(output.electrodes.iter().map(|e| e.radius as f32))
+        .with_colors((0..output.electrodes.len()).map(|i| if i == 0 { EMITTER } else { PROBE }))
+        .with_labels(labels),
     )
     .map_err(failed)?;
 
@@ -140,91 +305,233 @@ fn log_scene(rec: &RecordingStream, output: &RunOutput, n: usize, has_truth: boo
     let center = |k: usize| drawing::center(scene, &records[k].state[..n]);
     let radius = |k: usize| drawing::radius(scene, &records[k].state[..n]) as f32;
 
-    rec.log_static("sensor/object/estimate", &rerun::Ellipses2D::update_fields().with_colors([ESTIMATE]).with_line_radii([0.0015]).with_labels(["estimate"])).map_err(failed)?;
+    rec.log_static(
+        "sensor/object/estimate",
+        &rerun::Ellipses2D::update_fields()
+            .with_colors([ESTIMATE])
+            .with_line_radii([0.0015])
+            .with_labels(["estimate"]),
+    )
+    .map_err(failed)?;
     let columns = rerun::Ellipses2D::update_fields()
         .with_centers(frames.iter().map(|&k| drawing::as_point(center(k))))
         .with_half_sizes(frames.iter().map(|&k| [radius(k), radius(k)]))
         .columns(ones.clone())
         .map_err(failed)?;
-    rec.send_columns("sensor/object/estimate", [frame_times.clone()], columns).map_err(failed)?;
+    rec.send_columns("sensor/object/estimate", [frame_times.clone()], columns)
+        .map_err(failed)?;
 
-    let ellipses: Vec<Vec<Point>> = frames.iter().map(|&k| drawing::confidence_ellipse(center(k), records[k].center_covariance, 2.0, 48)).collect();
-    rec.log_static("sensor/object/ellipse_2sigma", &rerun::LineStrips2D::update_fields().with_colors([BAND]).with_radii([0.0008])).map_err(failed)?;
-    let columns = rerun::LineStrips2D::update_fields().with_strips(ellipses).columns(ones.clone()).map_err(failed)?;
-    rec.send_columns("sensor/object/ellipse_2sigma", [frame_times.clone()], columns).map_err(failed)?;
+    let ellipses: Vec<Vec<Point>> = frames
+        .iter()
+        .map(|&k| drawing::confidence_ellipse(center(k), records[k].center_covariance, 2.0, 48))
+        .collect();
+    rec.log_static(
+        "sensor/object/ellipse_2sigma",
+        &rerun::LineStrips2D::update_fields()
+            .with_colors([BAND])
+            .with_radii([0.0008]),
+    )
+    .map_err(failed)?;
+    let columns = rerun::LineStrips2D::update_fields()
+        .with_strips(ellipses)
+        .columns(ones.clone())
+        .map_err(failed)?;
+    rec.send_columns(
+        "sensor/object/ellipse_2sigma",
+        [frame_times.clone()],
+        columns,
+    )
+    .map_err(failed)?;
 
     let world = drawing::world_poses(output, false);
     if has_truth {
-        let truth = |k: usize| records[k].truth.map_or([0.0; crate::run::MAX_STATES], |t| t);
+        let truth = |k: usize| {
+            records[k]
+                .truth
+                .map_or([0.0; crate::run::MAX_STATES], |t| t)
+        };
         match (scene, output.side) {
             (SceneKind::Cube, Some(side)) => {
                 // The cube's faces are aligned with the world axes: in the sensor frame the square
                 // turns by −ψ(t).
-                let squares: Vec<Vec<Point>> = frames.iter().map(|&k| drawing::square(drawing::center(scene, &truth(k)[..n]), side, -world[k].heading)).collect();
-                rec.log_static("sensor/object/truth", &rerun::LineStrips2D::update_fields().with_colors([TRUTH]).with_radii([0.0012]).with_labels(["true cube"])).map_err(failed)?;
-                let columns = rerun::LineStrips2D::update_fields().with_strips(squares).columns(ones.clone()).map_err(failed)?;
-                rec.send_columns("sensor/object/truth", [frame_times.clone()], columns).map_err(failed)?;
+                let squares: Vec<Vec<Point>> = frames
+                    .iter()
+                    .map(|&k| {
+                        drawing::square(
+                            drawing::center(scene, &truth(k)[..n]),
+                            side,
+                            -world[k].heading,
+                        )
+                    })
+                    .collect();
+                rec.log_static(
+                    "sensor/object/truth",
+                    &rerun::LineStrips2D::update_fields()
+                        .with_colors([TRUTH])
+                        .with_radii([0.0012])
+                        .with_labels(["true cube"]),
+                )
+                .map_err(failed)?;
+                let columns = rerun::LineStrips2D::update_fields()
+                    .with_strips(squares)
+                    .columns(ones.clone())
+                    .map_err(failed)?;
+                rec.send_columns("sensor/object/truth", [frame_times.clone()], columns)
+                    .map_err(failed)?;
             }
             _ => {
-                rec.log_static("sensor/object/truth", &rerun::Ellipses2D::update_fields().with_colors([TRUTH]).with_line_radii([0.0012]).with_labels(["truth"])).map_err(failed)?;
+                rec.log_static(
+                    "sensor/object/truth",
+                    &rerun::Ellipses2D::update_fields()
+                        .with_colors([TRUTH])
+                        .with_line_radii([0.0012])
+                        .with_labels(["truth"]),
+                )
+                .map_err(failed)?;
                 let columns = rerun::Ellipses2D::update_fields()
-                    .with_centers(frames.iter().map(|&k| drawing::as_point(drawing::center(scene, &truth(k)[..n]))))
+                    .with_centers(
+                        frames
+                            .iter()
+                            .map(|&k| drawing::as_point(drawing::center(scene, &truth(k)[..n]))),
+                    )
                     .with_half_sizes(frames.iter().map(|&k| {
                         let a = drawing::radius(scene, &truth(k)[..n]) as f32;
                         [a, a]
                     }))
                     .columns(ones.clone())
                     .map_err(failed)?;
-                rec.send_columns("sensor/object/truth", [frame_times.clone()], columns).map_err(failed)?;
+                rec.send_columns("sensor/object/truth", [frame_times.clone()], columns)
+                    .map_err(failed)?;
             }
         }
     }
     if scene == SceneKind::Corner {
-        let walls = |state: &[f64]| drawing::walls_in_sensor_frame(state[0], state[1], state[2], 0.6);
-        let strips: Vec<Vec<Point>> = frames.iter().flat_map(|&k| walls(&records[k].state)).collect();
-        rec.log_static("sensor/walls/estimate", &rerun::LineStrips2D::update_fields().with_colors([ESTIMATE]).with_radii([0.002])).map_err(failed)?;
-        let columns = rerun::LineStrips2D::update_fields().with_strips(strips).columns(vec![2usize; frames.len()]).map_err(failed)?;
-        rec.send_columns("sensor/walls/estimate", [frame_times.clone()], columns).map_err(failed)?;
+        let walls =
+            |state: &[f64]| drawing::walls_in_sensor_frame(state[0], state[1], state[2], 0.6);
+        let strips: Vec<Vec<Point>> = frames
+            .iter()
+            .flat_map(|&k| walls(&records[k].state))
+            .collect();
+        rec.log_static(
+            "sensor/walls/estimate",
+            &rerun::LineStrips2D::update_fields()
+                .with_colors([ESTIMATE])
+                .with_radii([0.002]),
+        )
+        .map_err(failed)?;
+        let columns = rerun::LineStrips2D::update_fields()
+            .with_strips(strips)
+            .columns(vec![2usize; frames.len()])
+            .map_err(failed)?;
+        rec.send_columns("sensor/walls/estimate", [frame_times.clone()], columns)
+            .map_err(failed)?;
         if has_truth {
-            let strips: Vec<Vec<Point>> = frames.iter().flat_map(|&k| walls(&records[k].truth.unwrap_or_default())).collect();
-            rec.log_static("sensor/walls/truth", &rerun::LineStrips2D::update_fields().with_colors([TRUTH]).with_radii([0.0012])).map_err(failed)?;
-            let columns = rerun::LineStrips2D::update_fields().with_strips(strips).columns(vec![2usize; frames.len()]).map_err(failed)?;
-            rec.send_columns("sensor/walls/truth", [frame_times.clone()], columns).map_err(failed)?;
+            let strips: Vec<Vec<Point>> = frames
+                .iter()
+                .flat_map(|&k| walls(&records[k].truth.unwrap_or_default()))
+                .collect();
+            rec.log_static(
+                "sensor/walls/truth",
+                &rerun::LineStrips2D::update_fields()
+                    .with_colors([TRUTH])
+                    .with_radii([0.0012]),
+            )
+            .map_err(failed)?;
+            let columns = rerun::LineStrips2D::update_fields()
+                .with_strips(strips)
+                .columns(vec![2usize; frames.len()])
+                .map_err(failed)?;
+            rec.send_columns("sensor/walls/truth", [frame_times.clone()], columns)
+                .map_err(failed)?;
         }
-        rec.log_static("world/walls", &rerun::LineStrips2D::new([[[0.0, -0.8], [0.0, 0.0], [-0.8, 0.0]]]).with_colors([PROBE]).with_radii([0.003]).with_labels(["walls (corner at 0, 0)"])).map_err(failed)?;
+        rec.log_static(
+            "world/walls",
+            &rerun::LineStrips2D::new([[[0.0, -0.8], [0.0, 0.0], [-0.8, 0.0]]])
+                .with_colors([PROBE])
+                .with_radii([0.003])
+                .with_labels(["walls (corner at 0, 0)"]),
+        )
+        .map_err(failed)?;
     }
 
     // World view: the path of the sensor and the object, estimated (and true).
-    let path: Vec<Point> = world.iter().map(|p| drawing::as_point(p.position)).collect();
-    rec.log_static("world/path/estimate", &rerun::LineStrips2D::new([path]).with_colors([MEASURED]).with_radii([0.001])).map_err(failed)?;
+    let path: Vec<Point> = world
+        .iter()
+        .map(|p| drawing::as_point(p.position))
+        .collect();
+    rec.log_static(
+        "world/path/estimate",
+        &rerun::LineStrips2D::new([path])
+            .with_colors([MEASURED])
+            .with_radii([0.001]),
+    )
+    .map_err(failed)?;
     if has_truth && scene == SceneKind::Corner {
         let true_world = drawing::world_poses(output, true);
-        let path: Vec<Point> = true_world.iter().map(|p| drawing::as_point(p.position)).collect();
-        rec.log_static("world/path/truth", &rerun::LineStrips2D::new([path]).with_colors([TRUTH]).with_radii([0.0008])).map_err(failed)?;
+        let path: Vec<Point> = true_world
+            .iter()
+            .map(|p| drawing::as_point(p.position))
+            .collect();
+        rec.log_static(
+            "world/path/truth",
+            &rerun::LineStrips2D::new([path])
+                .with_colors([TRUTH])
+                .with_radii([0.0008]),
+        )
+        .map_err(failed)?;
     }
-    rec.log_static("world/sensor", &rerun::Points2D::update_fields().with_colors([PROBE]).with_radii([0.006]).with_labels(["sensor"])).map_err(failed)?;
-    let columns = rerun::Points2D::update_fields().with_positions(frames.iter().map(|&k| drawing::as_point(world[k].position))).columns(ones.clone()).map_err(failed)?;
-    rec.send_columns("world/sensor", [frame_times.clone()], columns).map_err(failed)?;
-    rec.log_static("world/object/estimate", &rerun::Ellipses2D::update_fields().with_colors([ESTIMATE]).with_line_radii([0.0015])).map_err(failed)?;
+    rec.log_static(
+        "world/sensor",
+        &rerun::Points2D::update_fields()
+            .with_colors([PROBE])
+            .with_radii([0.006])
+            .with_labels(["sensor"]),
+    )
+    .map_err(failed)?;
+    let columns = rerun::Points2D::update_fields()
+        .with_positions(frames.iter().map(|&k| drawing::as_point(world[k].position)))
+        .columns(ones.clone())
+        .map_err(failed)?;
+    rec.send_columns("world/sensor", [frame_times.clone()], columns)
+        .map_err(failed)?;
+    rec.log_static(
+        "world/object/estimate",
+        &rerun::Ellipses2D::update_fields()
+            .with_colors([ESTIMATE])
+            .with_line_radii([0.0015]),
+    )
+    .map_err(failed)?;
     let columns = rerun::Ellipses2D::update_fields()
-        .with_centers(frames.iter().map(|&k| drawing::to_world(&world[k], center(k))))
+        .with_centers(
+            frames
+                .iter()
+                .map(|&k| drawing::to_world(&world[k], center(k))),
+        )
         .with_half_sizes(frames.iter().map(|&k| [radius(k), radius(k)]))
         .columns(ones.clone())
         .map_err(failed)?;
-    rec.send_columns("world/object/estimate", [frame_times], columns).map_err(failed)?;
+    rec.send_columns("world/object/estimate", [frame_times], columns)
+        .map_err(failed)?;
     if has_truth {
         let last = records.len() - 1;
         let true_world = drawing::world_poses(output, true);
         let truth = records[last].truth.unwrap_or_default();
         let c = drawing::to_world(&true_world[last], drawing::center(scene, &truth[..n]));
         let shape = match (scene, output.side) {
-            (SceneKind::Cube, Some(side)) => rerun::Boxes2D::from_centers_and_sizes([c], [[side as f32, side as f32]]).with_colors([TRUTH]).with_labels(["true cube"]),
+            (SceneKind::Cube, Some(side)) => {
+                rerun::Boxes2D::from_centers_and_sizes([c], [[side as f32, side as f32]])
+                    .with_colors([TRUTH])
+                    .with_labels(["true cube"])
+            }
             _ => {
                 let a = drawing::radius(scene, &truth[..n]) as f32;
-                rerun::Boxes2D::from_centers_and_sizes([c], [[2.0 * a, 2.0 * a]]).with_colors([TRUTH]).with_labels(["true object (bounding box)"])
+                rerun::Boxes2D::from_centers_and_sizes([c], [[2.0 * a, 2.0 * a]])
+                    .with_colors([TRUTH])
+                    .with_labels(["true object (bounding box)"])
             }
         };
-        rec.log_static("world/object/truth", &shape).map_err(failed)?;
+        rec.log_static("world/object/truth", &shape)
+            .map_err(failed)?;
     }
     Ok(())
 }

@@ -50,7 +50,11 @@ impl Summary {
         let last = records.last().copied();
         let final_state = last.map_or_else(Vec::new, |r| r.state[..n].to_vec());
         let nis: Vec<f64> = records.iter().filter_map(|r| r.nis).collect();
-        let nis_mean = if nis.is_empty() { 0.0 } else { nis.iter().sum::<f64>() / nis.len() as f64 };
+        let nis_mean = if nis.is_empty() {
+            0.0
+        } else {
+            nis.iter().sum::<f64>() / nis.len() as f64
+        };
         let truth = last.and_then(|l| l.truth).map(|final_truth| {
             let mut squares = vec![0.0; n];
             let mut position_sum = 0.0;
@@ -64,9 +68,15 @@ impl Summary {
             let count = records.len().max(1) as f64;
             let last = last.expect("records is not empty");
             TruthSummary {
-                final_error: (0..n).map(|i| state_error(output.scene, i, last.state[i], final_truth[i])).collect(),
+                final_error: (0..n)
+                    .map(|i| state_error(output.scene, i, last.state[i], final_truth[i]))
+                    .collect(),
                 rmse: squares.iter().map(|s| (s / count).sqrt()).collect(),
-                position_error_final: position_error(output.scene, &last.state[..n], &final_truth[..n]),
+                position_error_final: position_error(
+                    output.scene,
+                    &last.state[..n],
+                    &final_truth[..n],
+                ),
                 position_error_mean: position_sum / count,
             }
         });
@@ -76,7 +86,10 @@ impl Summary {
             names: output.state_names.to_vec(),
             steps: records.len(),
             final_sd: last.map_or_else(Vec::new, |r| r.sd[..n].to_vec()),
-            a_over_side: output.side.zip(last).map(|(side, r)| r.state[a_index] / side),
+            a_over_side: output
+                .side
+                .zip(last)
+                .map(|(side, r)| r.state[a_index] / side),
             final_state,
             nis_mean,
             projections: output.projections,
@@ -87,11 +100,21 @@ impl Summary {
 
     /// Steps per second of wall time.
     pub fn steps_per_second(&self) -> f64 {
-        if self.runtime_s > 0.0 { self.steps as f64 / self.runtime_s } else { 0.0 }
+        if self.runtime_s > 0.0 {
+            self.steps as f64 / self.runtime_s
+        } else {
+            0.0
+        }
     }
 
     fn table(&self, values: &[f64]) -> Value {
-        Value::Object(self.names.iter().zip(values).map(|(n, v)| (n.to_string(), json!(v))).collect::<Map<_, _>>())
+        Value::Object(
+            self.names
+                .iter()
+                .zip(values)
+                .map(|(n, v)| (n.to_string(), json!(v)))
+                .collect::<Map<_, _>>(),
+        )
     }
 
     /// The JSON object of `summary.json`.
@@ -111,8 +134,14 @@ impl Summary {
         if let Some(truth) = &self.truth {
             object.insert("final_error".into(), self.table(&truth.final_error));
             object.insert("rmse".into(), self.table(&truth.rmse));
-            object.insert("position_error_final".into(), json!(truth.position_error_final));
-            object.insert("position_error_mean".into(), json!(truth.position_error_mean));
+            object.insert(
+                "position_error_final".into(),
+                json!(truth.position_error_final),
+            );
+            object.insert(
+                "position_error_mean".into(),
+                json!(truth.position_error_mean),
+            );
         }
         Value::Object(object)
     }

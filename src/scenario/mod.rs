@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use toml::Spanned;
 
 /// Most receivers a probe may have (the filter is compiled for 1..=MAX_RECEIVERS).
-pub const MAX_RECEIVERS: usize = 8;
+pub const MAX_RECEIVERS: usize = crate::model::kernel::MAX_ELECTRODES - 1;
 
 /// Dipole-equivalent sphere radius of an insulating cube, per unit side: a = 0.6389 L, from the
 /// polarizability −1.6384 L³ (Helsing & Perfekt 2013).
@@ -99,8 +99,10 @@ pub struct Scenario {
 impl Scenario {
     /// Reads and validates a scenario file with `--set` overrides.
     pub fn load(path: &Path, overrides: &[String]) -> Result<Self, InputError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| InputError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| InputError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse(path, text, overrides)
     }
 
@@ -125,7 +127,9 @@ impl Scenario {
 
     /// The file stem, naming the default output folder `out/<stem>/`.
     pub fn stem(&self) -> String {
-        self.path.file_stem().map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
+        self.path
+            .file_stem()
+            .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
     }
 
     /// The probe, for a receiver count fixed at compile time.
@@ -154,7 +158,14 @@ impl Validator<'_> {
 
     fn finite(&self, value: &Spanned<f64>, what: &str) -> Result<f64, InputError> {
         let v = *value.get_ref();
-        if v.is_finite() { Ok(v) } else { Err(self.err(value.span(), format!("{what} must be a finite number, got {v}"))) }
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.err(
+                value.span(),
+                format!("{what} must be a finite number, got {v}"),
+            ))
+        }
     }
 
     fn positive(&self, value: &Spanned<f64>, what: &str) -> Result<f64, InputError> {
@@ -162,7 +173,10 @@ impl Validator<'_> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
-            Err(self.err(value.span(), format!("{what} must be positive and finite, got {v}")))
+            Err(self.err(
+                value.span(),
+                format!("{what} must be positive and finite, got {v}"),
+            ))
         }
     }
 
@@ -224,28 +238,45 @@ impl Validator<'_> {
             Some(a) => self.positive(a, "filter.alpha")?,
             None => 1.0,
         };
-        let beta = f.beta.as_ref().map(|b| self.finite(b, "filter.beta")).transpose()?.unwrap_or(2.0);
-        let kappa = f.kappa.as_ref().map(|k| self.finite(k, "filter.kappa")).transpose()?.unwrap_or(0.0);
+        let beta = f
+            .beta
+            .as_ref()
+            .map(|b| self.finite(b, "filter.beta"))
+            .transpose()?
+            .unwrap_or(2.0);
+        let kappa = f
+            .kappa
+            .as_ref()
+            .map(|k| self.finite(k, "filter.kappa"))
+            .transpose()?
+            .unwrap_or(0.0);
         let n = names.len() as f64;
         if alpha * alpha * (n + kappa) <= 0.0 {
             let span = f.kappa.as_ref().map_or(f.initial.span(), Spanned::span);
-            return Err(self.err(span, format!("filter.kappa must make α²(n + κ) positive (n = {n})")));
+            return Err(self.err(
+                span,
+                format!("filter.kappa must make α²(n + κ) positive (n = {n})"),
+            ));
         }
 
-        let check_state = |table: &StateTable, state: &[f64], what: &str| -> Result<(), InputError> {
-            self.physical_state(scene, &electrodes, state)
-                .map_err(|rule| self.err(table.span(), format!("{what}: {rule}")))
-        };
+        let check_state =
+            |table: &StateTable, state: &[f64], what: &str| -> Result<(), InputError> {
+                self.physical_state(scene, &electrodes, state)
+                    .map_err(|rule| self.err(table.span(), format!("{what}: {rule}")))
+            };
         check_state(&f.initial, &initial, "filter.initial")?;
 
         let truth = match &raw.truth {
             None => None,
             Some(t) => {
                 let cube_a = match (scene, side) {
-                    (SceneKind::Cube, Some(side)) => cube_equivalent_radius(side, object_conductivity),
+                    (SceneKind::Cube, Some(side)) => {
+                        cube_equivalent_radius(side, object_conductivity)
+                    }
                     _ => None,
                 };
-                let mut state = self.states(&t.initial, names, "truth.initial", cube_a.is_none())?;
+                let mut state =
+                    self.states(&t.initial, names, "truth.initial", cube_a.is_none())?;
                 if let Some(a) = cube_a
                     && state[2].is_nan()
                 {
@@ -256,7 +287,11 @@ impl Validator<'_> {
             }
         };
 
-        let simulate = raw.simulate.as_ref().map(|s| self.simulate(s)).transpose()?;
+        let simulate = raw
+            .simulate
+            .as_ref()
+            .map(|s| self.simulate(s))
+            .transpose()?;
         let data = raw.data.as_ref().map(|d| {
             let folder = self.source.path().parent().unwrap_or(Path::new(""));
             folder.join(d.get_ref())
@@ -271,25 +306,47 @@ impl Validator<'_> {
             object_conductivity,
             side,
             multipole_order,
-            filter: FilterSettings { initial, initial_sd, process_sd, measurement_sd, alpha, beta, kappa },
+            filter: FilterSettings {
+                initial,
+                initial_sd,
+                process_sd,
+                measurement_sd,
+                alpha,
+                beta,
+                kappa,
+            },
             truth,
             simulate,
         })
     }
 
-    fn electrodes(&self, raw: &Spanned<Vec<Spanned<file::ElectrodeFile>>>) -> Result<Vec<Electrode>, InputError> {
+    fn electrodes(
+        &self,
+        raw: &Spanned<Vec<Spanned<file::ElectrodeFile>>>,
+    ) -> Result<Vec<Electrode>, InputError> {
         let list = raw.get_ref();
         if list.len() < 2 {
             return Err(self.err(raw.span(), format!("sensor.electrodes needs at least 2 electrodes (an emitter and a receiver), got {}", list.len())));
         }
         if list.len() > MAX_RECEIVERS + 1 {
-            return Err(self.err(raw.span(), format!("sensor.electrodes supports at most {} electrodes, got {}", MAX_RECEIVERS + 1, list.len())));
+            return Err(self.err(
+                raw.span(),
+                format!(
+                    "sensor.electrodes supports at most {} electrodes, got {}",
+                    MAX_RECEIVERS + 1,
+                    list.len()
+                ),
+            ));
         }
         let mut electrodes = Vec::with_capacity(list.len());
         for (i, e) in list.iter().enumerate() {
             let e = e.get_ref();
             let x = self.finite(&e.x, &format!("sensor.electrodes[{i}].x"))?;
-            let y = e.y.as_ref().map(|y| self.finite(y, &format!("sensor.electrodes[{i}].y"))).transpose()?.unwrap_or(0.0);
+            let y =
+                e.y.as_ref()
+                    .map(|y| self.finite(y, &format!("sensor.electrodes[{i}].y")))
+                    .transpose()?
+                    .unwrap_or(0.0);
             let radius = self.positive(&e.radius, &format!("sensor.electrodes[{i}].radius"))?;
             electrodes.push(Electrode::new(x, y, radius));
         }
@@ -306,10 +363,23 @@ impl Validator<'_> {
 
     /// The values of a state table in state order; every state must be present (unless
     /// `require_all` is false, when a missing `a` is NaN) and no other key.
-    fn states(&self, table: &StateTable, names: &[&str], what: &str, require_all: bool) -> Result<Vec<f64>, InputError> {
+    fn states(
+        &self,
+        table: &StateTable,
+        names: &[&str],
+        what: &str,
+        require_all: bool,
+    ) -> Result<Vec<f64>, InputError> {
         for (key, value) in table.get_ref() {
             if !names.contains(&key.get_ref().as_str()) {
-                return Err(self.err(key.span(), format!("{what}: unknown state `{}`; this scene's states are {}", key.get_ref(), names.join(", "))));
+                return Err(self.err(
+                    key.span(),
+                    format!(
+                        "{what}: unknown state `{}`; this scene's states are {}",
+                        key.get_ref(),
+                        names.join(", ")
+                    ),
+                ));
             }
             self.finite(value, &format!("{what}.{}", key.get_ref()))?;
         }
@@ -318,7 +388,13 @@ impl Validator<'_> {
             .map(|name| match table.get_ref().get(*name) {
                 Some(v) => Ok(*v.get_ref()),
                 None if !require_all && *name == "a" => Ok(f64::NAN),
-                None => Err(self.err(table.span(), format!("{what}: missing state `{name}`; this scene's states are {}", names.join(", ")))),
+                None => Err(self.err(
+                    table.span(),
+                    format!(
+                        "{what}: missing state `{name}`; this scene's states are {}",
+                        names.join(", ")
+                    ),
+                )),
             })
             .collect()
     }
@@ -334,29 +410,50 @@ impl Validator<'_> {
         for (key, value) in table.get_ref() {
             let v = *value.get_ref();
             if v < 0.0 {
-                return Err(self.err(value.span(), format!("{what}.{} must not be negative, got {v}", key.get_ref())));
+                return Err(self.err(
+                    value.span(),
+                    format!("{what}.{} must not be negative, got {v}", key.get_ref()),
+                ));
             }
         }
         Ok(())
     }
 
-    fn measurement_sd(&self, raw: &Spanned<MeasurementSdFile>, receivers: usize) -> Result<Vec<f64>, InputError> {
+    fn measurement_sd(
+        &self,
+        raw: &Spanned<MeasurementSdFile>,
+        receivers: usize,
+    ) -> Result<Vec<f64>, InputError> {
         let values = match raw.get_ref() {
             MeasurementSdFile::One(v) => vec![*v; receivers],
             MeasurementSdFile::PerReceiver(list) if list.len() == receivers => list.clone(),
             MeasurementSdFile::PerReceiver(list) => {
-                return Err(self.err(raw.span(), format!("filter.measurement_sd needs one value per receiver ({receivers}), got {}", list.len())));
+                return Err(self.err(
+                    raw.span(),
+                    format!(
+                        "filter.measurement_sd needs one value per receiver ({receivers}), got {}",
+                        list.len()
+                    ),
+                ));
             }
         };
         if let Some(bad) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-            return Err(self.err(raw.span(), format!("filter.measurement_sd must be positive and finite, got {bad}")));
+            return Err(self.err(
+                raw.span(),
+                format!("filter.measurement_sd must be positive and finite, got {bad}"),
+            ));
         }
         Ok(values)
     }
 
     /// The physical rules for an initial or true state: d > 0, a > 0, the sphere clear of every
     /// electrode, and (corner) every electrode at least its radius inside both walls.
-    fn physical_state(&self, scene: SceneKind, electrodes: &[Electrode], state: &[f64]) -> Result<(), String> {
+    fn physical_state(
+        &self,
+        scene: SceneKind,
+        electrodes: &[Electrode],
+        state: &[f64],
+    ) -> Result<(), String> {
         let o = scene.sphere_offset();
         let (d, theta, a) = (state[o], state[o + 1], state[o + 2]);
         if d <= 0.0 {
@@ -369,15 +466,24 @@ impl Validator<'_> {
         for (i, e) in electrodes.iter().enumerate() {
             let distance = (sphere.center - e.position).norm();
             if distance <= a + e.radius {
-                return Err(format!("the sphere (centre {distance:.4} m from E{i}) overlaps electrode E{i}"));
+                return Err(format!(
+                    "the sphere (centre {distance:.4} m from E{i}) overlaps electrode E{i}"
+                ));
             }
         }
         if scene.has_walls() {
-            let corner = Corner { dx: state[0], dy: state[1], theta_c: state[2] };
+            let corner = Corner {
+                dx: state[0],
+                dy: state[1],
+                theta_c: state[2],
+            };
             for (i, e) in electrodes.iter().enumerate() {
                 let p = corner.to_corner_frame(&e.position);
                 if p.x + e.radius > corner.dx || p.y + e.radius > corner.dy {
-                    return Err(format!("the sensor is outside the walls: electrode E{i} is not inside both walls (dx = {}, dy = {}, theta_c = {})", corner.dx, corner.dy, corner.theta_c));
+                    return Err(format!(
+                        "the sensor is outside the walls: electrode E{i} is not inside both walls (dx = {}, dy = {}, theta_c = {})",
+                        corner.dx, corner.dy, corner.theta_c
+                    ));
                 }
             }
         }
@@ -389,25 +495,40 @@ impl Validator<'_> {
         let dt = self.positive(&s.dt, "simulate.dt")?;
         let noise_sd = match &s.noise_sd {
             Some(n) if !(n.get_ref().is_finite() && *n.get_ref() >= 0.0) => {
-                return Err(self.err(n.span(), format!("simulate.noise_sd must be 0 or positive, got {}", n.get_ref())));
+                return Err(self.err(
+                    n.span(),
+                    format!(
+                        "simulate.noise_sd must be 0 or positive, got {}",
+                        n.get_ref()
+                    ),
+                ));
             }
             Some(n) => *n.get_ref(),
             None => 0.0,
         };
         let seed = s.seed.as_ref().map_or(1, |s| *s.get_ref());
         if s.segments.get_ref().is_empty() {
-            return Err(self.err(s.segments.span(), "simulate.segments needs at least one segment"));
+            return Err(self.err(
+                s.segments.span(),
+                "simulate.segments needs at least one segment",
+            ));
         }
         let mut segments = Vec::new();
         for (i, seg) in s.segments.get_ref().iter().enumerate() {
             let seg = seg.get_ref();
             segments.push(Segment {
-                duration: self.positive(&seg.duration, &format!("simulate.segments[{i}].duration"))?,
+                duration: self
+                    .positive(&seg.duration, &format!("simulate.segments[{i}].duration"))?,
                 v: self.finite(&seg.v, &format!("simulate.segments[{i}].v"))?,
                 omega: self.finite(&seg.omega, &format!("simulate.segments[{i}].omega"))?,
             });
         }
-        Ok(SimulateSettings { dt, noise_sd, seed, segments })
+        Ok(SimulateSettings {
+            dt,
+            noise_sd,
+            seed,
+            segments,
+        })
     }
 }
 

@@ -34,11 +34,17 @@ impl ScenarioSource {
         for argument in overrides {
             let shown = format!("--set {argument}");
             let Some((key, value)) = argument.split_once('=') else {
-                return Err(InputError::at(Location::Argument(shown), "expected KEY=VALUE"));
+                return Err(InputError::at(
+                    Location::Argument(shown),
+                    "expected KEY=VALUE",
+                ));
             };
             let key = key.trim();
             if key.is_empty() || key.split('.').any(str::is_empty) {
-                return Err(InputError::at(Location::Argument(shown), "expected a dotted key such as `filter.alpha`"));
+                return Err(InputError::at(
+                    Location::Argument(shown),
+                    "expected a dotted key such as `filter.alpha`",
+                ));
             }
             text.push('\n');
             let line_start = text.len();
@@ -55,7 +61,12 @@ impl ScenarioSource {
                 line: line_start..value_end,
             });
         }
-        Ok(Self { path: path.to_path_buf(), text, file_len, overrides: parsed })
+        Ok(Self {
+            path: path.to_path_buf(),
+            text,
+            file_len,
+            overrides: parsed,
+        })
     }
 
     /// The scenario file's path.
@@ -65,14 +76,18 @@ impl ScenarioSource {
 
     /// The location of a span's start: the file's line and column, or the override it came from.
     pub fn locate(&self, span: Option<Range<usize>>) -> Location {
-        let Some(span) = span else { return Location::WholeFile(self.path.clone()) };
+        let Some(span) = span else {
+            return Location::WholeFile(self.path.clone());
+        };
         if span.start <= self.file_len {
             return Location::in_text(&self.path, &self.text[..self.file_len], span.start);
         }
         self.overrides
             .iter()
             .find(|o| o.line.start <= span.start && span.start <= o.line.end)
-            .map_or(Location::WholeFile(self.path.clone()), |o| Location::Argument(o.argument.clone()))
+            .map_or(Location::WholeFile(self.path.clone()), |o| {
+                Location::Argument(o.argument.clone())
+            })
     }
 
     /// An [`InputError`] at `span`.
@@ -147,7 +162,9 @@ fn insert_in_table<'i>(
     value: Spanned<DeValue<'i>>,
     key: &str,
 ) -> Result<(), String> {
-    let Some((first, rest)) = parts.split_first() else { return Err("empty key".into()) };
+    let Some((first, rest)) = parts.split_first() else {
+        return Err("empty key".into());
+    };
     let name = Spanned::new(span.clone(), DeString::Borrowed(*first));
     if rest.is_empty() {
         table.insert(name, value);
@@ -169,13 +186,17 @@ fn insert_in_value<'i>(
     match target {
         DeValue::Table(table) => insert_in_table(table, parts, span, value, key),
         DeValue::Array(items) => {
-            let Some((first, rest)) = parts.split_first() else { return Err("empty key".into()) };
+            let Some((first, rest)) = parts.split_first() else {
+                return Err("empty key".into());
+            };
             let len = items.len();
             let slot = first
                 .parse::<usize>()
                 .ok()
                 .and_then(|i| items.get_mut(i))
-                .ok_or_else(|| format!("`{key}`: `{first}` is not an index of an array of {len}"))?;
+                .ok_or_else(|| {
+                    format!("`{key}`: `{first}` is not an index of an array of {len}")
+                })?;
             if rest.is_empty() {
                 *slot = value;
                 Ok(())

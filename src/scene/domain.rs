@@ -13,10 +13,27 @@ pub const ELECTRODE_CLEARANCE: f64 = 1e-3;
 /// Smallest distance d from the sensor origin to the sphere centre (m).
 pub const MIN_DISTANCE: f64 = 1e-3;
 
+/// max_i(|p_i| + r_i) + 1 mm: a sphere with d − a beyond this cannot touch any electrode
+/// (|c − p_i| ≥ d − |p_i|), so [`project_sphere`] needs no trigonometry for it.
+pub fn probe_reach<const M: usize>(probe: &Probe<M>) -> f64 {
+    probe
+        .electrodes()
+        .map(|e| e.position.norm() + e.radius)
+        .fold(0.0, f64::max)
+        + ELECTRODE_CLEARANCE
+}
+
 /// Projects the sphere state (d, θ, a) onto the domain; `true` if it moved. An overlapping
 /// centre is pushed radially away from the electrode to |c − p_i| = a + r_i + 1 mm (a few passes,
 /// for electrodes close together); θ keeps its branch.
-pub fn project_sphere<const M: usize>(probe: &Probe<M>, d: &mut f64, theta: &mut f64, a: &mut f64) -> bool {
+/// `reach` is [`probe_reach`] of the probe, computed once.
+pub fn project_sphere<const M: usize>(
+    probe: &Probe<M>,
+    reach: f64,
+    d: &mut f64,
+    theta: &mut f64,
+    a: &mut f64,
+) -> bool {
     let mut moved = false;
     if *a < MIN_RADIUS || a.is_nan() {
         *a = MIN_RADIUS;
@@ -25,6 +42,9 @@ pub fn project_sphere<const M: usize>(probe: &Probe<M>, d: &mut f64, theta: &mut
     if *d < MIN_DISTANCE || d.is_nan() {
         *d = MIN_DISTANCE;
         moved = true;
+    }
+    if *d - *a >= reach {
+        return moved;
     }
     let mut center = Vector2::new(*d * theta.cos(), *d * theta.sin());
     let mut pushed = false;
@@ -58,11 +78,16 @@ pub fn project_sphere<const M: usize>(probe: &Probe<M>, d: &mut f64, theta: &mut
 }
 
 /// Projects the walls so that every electrode is at least its radius inside both:
-/// dx ≥ max_i(X_i + r_i), dy ≥ max_i(Y_i + r_i); `true` if it moved.
-pub fn project_walls<const M: usize>(probe: &Probe<M>, corner: &mut Corner) -> bool {
+/// dx ≥ max_i(X_i + r_i), dy ≥ max_i(Y_i + r_i); `true` if it moved. Since |X_i| ≤ |p_i|,
+/// walls beyond `reach` ([`probe_reach`]) need no rotation.
+pub fn project_walls<const M: usize>(probe: &Probe<M>, reach: f64, corner: &mut Corner) -> bool {
+    if corner.dx >= reach && corner.dy >= reach {
+        return false;
+    }
     let (mut reach_x, mut reach_y) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let rotation = corner.rotation();
     for e in probe.electrodes() {
-        let p = corner.to_corner_frame(&e.position);
+        let p = rotation * e.position;
         reach_x = reach_x.max(p.x + e.radius);
         reach_y = reach_y.max(p.y + e.radius);
     }

@@ -2,7 +2,7 @@
 //! has the state (d, θ, a); [`CornerSystem`] has (dx, dy, θc, d, θ, a). Both use the Euler
 //! process model of SPEC §3 and the measurement model of SPEC §2.
 
-use super::domain::{project_sphere, project_walls};
+use super::domain::{probe_reach, project_sphere, project_walls};
 use crate::filter::System;
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::{Corner, MeasurementModel, Sphere};
@@ -22,6 +22,15 @@ pub struct Control {
 pub struct SphereSystem<const M: usize> {
     /// The measurement model.
     pub model: MeasurementModel<M>,
+    reach: f64,
+}
+
+impl<const M: usize> SphereSystem<M> {
+    /// The system of a measurement model.
+    pub fn new(model: MeasurementModel<M>) -> Self {
+        let reach = probe_reach(&model.probe);
+        Self { model, reach }
+    }
 }
 
 impl<const M: usize> System<3, M> for SphereSystem<M> {
@@ -33,12 +42,13 @@ impl<const M: usize> System<3, M> for SphereSystem<M> {
     }
 
     fn observe(&self, x: &SVector<f64, 3>) -> Option<SVector<f64, M>> {
-        self.model.currents(Some(&Sphere::from_polar(x[0], x[1], x[2])), None)
+        self.model
+            .currents(Some(&Sphere::from_polar(x[0], x[1], x[2])), None)
     }
 
     fn project(&self, x: &mut SVector<f64, 3>) -> bool {
         let (mut d, mut theta, mut a) = (x[0], x[1], x[2]);
-        let moved = project_sphere(&self.model.probe, &mut d, &mut theta, &mut a);
+        let moved = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
         *x = SVector::<f64, 3>::new(d, theta, a);
         moved
     }
@@ -53,6 +63,15 @@ impl<const M: usize> System<3, M> for SphereSystem<M> {
 pub struct CornerSystem<const M: usize> {
     /// The measurement model.
     pub model: MeasurementModel<M>,
+    reach: f64,
+}
+
+impl<const M: usize> CornerSystem<M> {
+    /// The system of a measurement model.
+    pub fn new(model: MeasurementModel<M>) -> Self {
+        let reach = probe_reach(&model.probe);
+        Self { model, reach }
+    }
 }
 
 impl<const M: usize> System<6, M> for CornerSystem<M> {
@@ -65,15 +84,24 @@ impl<const M: usize> System<6, M> for CornerSystem<M> {
     }
 
     fn observe(&self, x: &SVector<f64, 6>) -> Option<SVector<f64, M>> {
-        let corner = Corner { dx: x[0], dy: x[1], theta_c: x[2] };
-        self.model.currents(Some(&Sphere::from_polar(x[3], x[4], x[5])), Some(&corner))
+        let corner = Corner {
+            dx: x[0],
+            dy: x[1],
+            theta_c: x[2],
+        };
+        self.model
+            .currents(Some(&Sphere::from_polar(x[3], x[4], x[5])), Some(&corner))
     }
 
     fn project(&self, x: &mut SVector<f64, 6>) -> bool {
-        let mut corner = Corner { dx: x[0], dy: x[1], theta_c: x[2] };
-        let walls = project_walls(&self.model.probe, &mut corner);
+        let mut corner = Corner {
+            dx: x[0],
+            dy: x[1],
+            theta_c: x[2],
+        };
+        let walls = project_walls(&self.model.probe, self.reach, &mut corner);
         let (mut d, mut theta, mut a) = (x[3], x[4], x[5]);
-        let sphere = project_sphere(&self.model.probe, &mut d, &mut theta, &mut a);
+        let sphere = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
         *x = SVector::<f64, 6>::from([corner.dx, corner.dy, corner.theta_c, d, theta, a]);
         walls || sphere
     }

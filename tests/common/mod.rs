@@ -43,13 +43,32 @@ pub fn evaluate(electrodes: &[Electrode], g: &Geometry) -> (Vec<f64>, Vec<f64>) 
         let model = MeasurementModel::new(probe, g.medium, g.voltage, conductivity, g.order);
         let sphere = g.sphere.map(|(d, t, a, _)| Sphere::from_polar(d, t, a));
         let r = model.resistance(sphere.as_ref(), g.corner.as_ref());
-        let i = model.currents(sphere.as_ref(), g.corner.as_ref()).expect("positive definite");
-        (r.transpose().iter().copied().collect(), i.iter().copied().collect())
+        let i = model
+            .currents(sphere.as_ref(), g.corner.as_ref())
+            .expect("positive definite");
+        (
+            r.transpose().iter().copied().collect(),
+            i.iter().copied().collect(),
+        )
     }
     elocate::with_receivers!(electrodes.len() - 1, M => with::<M>(electrodes, g), _ => panic!("unsupported"))
 }
 
 /// Currents of the default probe at U = 5 V, γ = 0.04 S/m.
-pub fn default_currents(sphere: Option<(f64, f64, f64, ObjectConductivity)>, corner: Option<Corner>, order: usize) -> Vec<f64> {
-    evaluate(&default_electrodes(), &Geometry { sphere, corner, order, medium: 0.04, voltage: 5.0 }).1
+pub fn default_currents(
+    sphere: Option<(f64, f64, f64, ObjectConductivity)>,
+    corner: Option<Corner>,
+    order: usize,
+) -> Vec<f64> {
+    evaluate(
+        &default_electrodes(),
+        &Geometry {
+            sphere,
+            corner,
+            order,
+            medium: 0.04,
+            voltage: 5.0,
+        },
+    )
+    .1
 }

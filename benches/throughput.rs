@@ -1,0 +1,154 @@
+//! Criterion benchmarks (`cargo bench`): one UKF step (update + predict) of the sphere scene at
+//! L = 1 and L = 8 and of the corner scene at L = 8; a full run of a 25,001-row corner record
+//! (25 s at 1 kHz) with and without the recording; and sweep throughput at 1 and 2 jobs.
+
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use elocate::filter::{SigmaWeights, System, Ukf};
+use elocate::model::MeasurementModel;
+use elocate::output::experiment_csv;
+use elocate::pipeline::{RunRequest, execute_run};
+use elocate::scenario::Scenario;
+use elocate::scene::{Control, CornerSystem, SphereSystem};
+use nalgebra::{SMatrix, SVector};
+use std::path::{Path, PathBuf};
+
+fn scenario(name: &str, overrides: &[&str]) -> Scenario {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios")
+        .join(name);
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    Scenario::load(&path, &overrides).expect("bundled scenario")
+}
+
+fn model(s: &Scenario) -> MeasurementModel<3> {
+    MeasurementModel::new(
+        s.probe::<3>().expect("3 receivers"),
+        s.medium_conductivity,
+        s.voltage,
+        s.object_conductivity,
+        s.multipole_order,
+    )
+}
+
+fn filter<const N: usize>(s: &Scenario) -> Ukf<N, 3> {
+    let f = &s.filter;
+    let x0 = SVector::<f64, N>::from_iterator(f.initial.iter().copied());
+    let p0 = SMatrix::<f64, N, N>::from_diagonal(&SVector::from_iterator(
+        f.initial_sd.iter().map(|v| v * v * 0.01),
+    ));
+    let rm = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::from_iterator(
+        f.measurement_sd.iter().map(|v| v * v),
+    ));
+    Ukf::new(x0, p0, SigmaWeights::new(N, f.alpha, f.beta, f.kappa), rm)
+}
+
+fn bench_step<const N: usize, S: System<N, 3, Control = Control>>(
+    c: &mut Criterion,
+    name: &str,
+    system: &S,
+    s: &Scenario,
+) {
+    let ukf = filter::<N>(s);
+    let truth = SVector::<f64, N>::from_iterator(s.truth.clone().expect("truth").into_iter());
+    let z = system.observe(&truth).expect("currents");
+    let q = SVector::<f64, N>::from_iterator(s.filter.process_sd.iter().copied());
+    let control = Control {
+        v: 0.04,
+        omega: 0.01,
+    };
+    let mut group = c.benchmark_group("ukf_step");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function(name, |b| {
+        b.iter_batched_ref(
+            || ukf.clone(),
+            |u| {
+                u.update(system, &z).expect("update");
+                u.predict(system, &control, 0.01, &q).expect("predict");
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.finish();
+}
+
+fn ukf_steps(c: &mut Criterion) {
+    let sphere = scenario("sphere.toml", &[]);
+    bench_step::<3, _>(c, "sphere_L1", &SphereSystem::new(model(&sphere)), &sphere);
+    let sphere8 = scenario("sphere.toml", &["model.multipole_order=8"]);
+    bench_step::<3, _>(
+        c,
+        "sphere_L8",
+        &SphereSystem::new(model(&sphere8)),
+        &sphere8,
+    );
+    let corner8 = scenario("corner.toml", &["model.multipole_order=8"]);
+    bench_step::<6, _>(
+        c,
+        "corner_L8",
+        &CornerSystem::new(model(&corner8)),
+        &corner8,
+    );
+}
+
+/// The 25,001-row corner record (25 s at 1 kHz), simulated once into a temporary folder.
+fn corner_record(dir: &Path) -> PathBuf {
+    let s = scenario("corner.toml", &["simulate.dt=0.001"]);
+    let experiment = elocate::simulate::simulate(&s, None).expect("simulate");
+    assert_eq!(experiment.rows(), 25_001);
+    let csv = dir.join("corner-1khz.csv");
+    std::fs::write(&csv, experiment_csv(&experiment, s.state_names())).expect("write");
+    csv
+}
+
+fn full_runs(c: &mut Criterion) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let csv = corner_record(dir.path());
+    let mut group = c.benchmark_group("corner_run_25001_rows");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(25_001));
+    for recording in [false, true] {
+        let request = RunRequest {
+            scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/corner.toml"),
+            data: Some(csv.clone()),
+            out: Some(dir.path().join("out")),
+            recording,
+            ..RunRequest::default()
+        };
+        let name = if recording {
+            "with_recording"
+        } else {
+            "without_recording"
+        };
+        group.bench_function(name, |b| b.iter(|| execute_run(&request).expect("run")));
+    }
+    group.finish();
+}
+
+fn sweeps(c: &mut Criterion) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/sphere.toml");
+    let plan = elocate::sweep::SweepPlan::new(
+        &path,
+        &["filter.alpha=0.5,1".into()],
+        Some("1..4"),
+        &[],
+        &[],
+        None,
+    )
+    .expect("plan");
+    let mut group = c.benchmark_group("sweep_8_runs");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(plan.variants.len() as u64));
+    for jobs in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs)
+            .build()
+            .expect("pool");
+        group.bench_function(format!("jobs_{jobs}"), |b| {
+            b.iter(|| pool.install(|| elocate::sweep::execute(&plan, false)))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, ukf_steps, full_runs, sweeps);
+criterion_main!(benches);
