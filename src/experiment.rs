@@ -272,10 +272,8 @@ pub fn parse_experiment(
         }
     }
     if experiment.t.is_empty() {
-        return Err(InputError::at(
-            Location::WholeFile(path.to_path_buf()),
-            "no data rows after the header",
-        ));
+        let after_header = Location::File { path: path.to_path_buf(), line: 2, column: 1 };
+        return Err(InputError::at(after_header, "no data rows after the header"));
     }
     Ok(experiment)
 }

@@ -1,0 +1,321 @@
+//! Every validation rule of a scenario and of an input CSV, through the CLI: exit code 2, one
+//! message naming the file, line and column, and the rule broken. Failed runs leave earlier
+//! outputs untouched.
+
+mod common;
+
+use assert_cmd::Command;
+use common::repo;
+use std::path::{Path, PathBuf};
+
+const BASE: &str = r#"scene = "sphere"
+[medium]
+conductivity = 0.04
+[sensor]
+voltage = 5.0
+electrodes = [
+  { x = -0.100, radius = 0.0100 }, { x = -0.030, radius = 0.0084 },
+  { x =  0.040, radius = 0.0091 }, { x =  0.100, radius = 0.0089 },
+]
+[object]
+conductivity = 0.0
+[model]
+multipole_order = 1
+[filter]
+initial    = { d = 0.146, theta = 0.494, a = 0.0105 }
+initial_sd = { d = 0.1,   theta = 0.3,   a = 0.02 }
+process_sd = { d = 1e-3,  theta = 3.2e-3, a = 3.2e-4 }
+measurement_sd = 2e-7
+"#;
+
+/// A scenario file made from BASE with replacements, in a fresh temporary folder.
+fn scenario(dir: &Path, replacements: &[(&str, &str)]) -> PathBuf {
+    let mut text = BASE.to_string();
+    for (from, to) in replacements {
+        assert!(text.contains(from), "template lacks {from:?}");
+        text = text.replacen(from, to, 1);
+    }
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn elocate() -> Command {
+    Command::cargo_bin("elocate").unwrap()
+}
+
+/// Runs `elocate run` on the scenario with the bundled sphere CSV; returns (code, stderr).
+fn run(dir: &Path, scenario: &Path, extra: &[&str]) -> (i32, String) {
+    let output = elocate()
+        .arg("run")
+        .arg(scenario)
+        .arg("--data")
+        .arg(repo("fixtures/sphere.csv"))
+        .arg("--out")
+        .arg(dir.join("out"))
+        .arg("--no-recording")
+        .args(extra)
+        .output()
+        .unwrap();
+    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+}
+
+/// Asserts exit 2 and a message `scenario.toml:LINE:COL: …RULE…`.
+fn assert_scenario_error(replacements: &[(&str, &str)], line: usize, rule: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), replacements);
+    let (code, stderr) = run(dir.path(), &path, &[]);
+    assert_eq!(code, 2, "{replacements:?}: {stderr}");
+    let location = format!("scenario.toml:{line}:");
+    assert!(stderr.contains(&location), "{replacements:?}: expected {location} in {stderr}");
+    assert!(stderr.contains(rule), "{replacements:?}: expected {rule:?} in {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(stderr.lines().filter(|l| l.starts_with("error:")).count(), 1, "one message: {stderr}");
+}
+
+#[test]
+fn the_base_scenario_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let (code, stderr) = run(dir.path(), &path, &[]);
+    assert_eq!(code, 0, "{stderr}");
+}
+
+#[test]
+fn syntax_errors_name_line_and_column() {
+    assert_scenario_error(&[("voltage = 5.0", "voltage = = 5.0")], 5, "scenario.toml:5:11");
+}
+
+#[test]
+fn unknown_keys_are_errors() {
+    assert_scenario_error(&[("[medium]\n", "[medium]\nsalinity = 3\n")], 3, "unknown field `salinity`");
+    assert_scenario_error(&[("measurement_sd = 2e-7", "measurement_sd = 2e-7\nalpah = 1.0")], 19, "unknown field `alpah`");
+    assert_scenario_error(&[("{ x = -0.030, radius = 0.0084 }", "{ x = -0.030, radius = 0.0084, z = 1.0 }")], 7, "unknown field `z`");
+}
+
+#[test]
+fn wrong_types_are_errors() {
+    assert_scenario_error(&[("voltage = 5.0", "voltage = \"five\"")], 5, "invalid type");
+    assert_scenario_error(&[("multipole_order = 1", "multipole_order = 1.5")], 13, "invalid type");
+}
+
+#[test]
+fn an_unknown_scene_is_an_error() {
+    assert_scenario_error(&[("scene = \"sphere\"", "scene = \"torus\"")], 1, "unknown variant `torus`");
+}
+
+#[test]
+fn missing_and_unknown_states_are_errors() {
+    assert_scenario_error(&[("initial    = { d = 0.146, theta = 0.494, a = 0.0105 }", "initial    = { d = 0.146, theta = 0.494 }")], 15, "filter.initial: missing state `a`");
+    assert_scenario_error(&[("initial_sd = { d = 0.1,   theta = 0.3,   a = 0.02 }", "initial_sd = { d = 0.1, a = 0.02 }")], 16, "filter.initial_sd: missing state `theta`");
+    assert_scenario_error(&[("process_sd = { d = 1e-3,  theta = 3.2e-3, a = 3.2e-4 }", "process_sd = { theta = 3.2e-3, a = 3.2e-4 }")], 17, "filter.process_sd: missing state `d`");
+    assert_scenario_error(&[("initial    = { d = 0.146,", "initial    = { dist = 0.1, d = 0.146,")], 15, "unknown state `dist`");
+}
+
+#[test]
+fn non_positive_values_are_errors() {
+    assert_scenario_error(&[("{ x =  0.040, radius = 0.0091 }", "{ x =  0.040, radius = 0.0 }")], 8, "sensor.electrodes[2].radius must be positive");
+    assert_scenario_error(&[("{ x = -0.100, radius = 0.0100 }", "{ x = -0.100, radius = -0.01 }")], 7, "sensor.electrodes[0].radius must be positive");
+    assert_scenario_error(&[("conductivity = 0.04", "conductivity = 0.0")], 3, "medium.conductivity must be positive");
+    assert_scenario_error(&[("voltage = 5.0", "voltage = -5.0")], 5, "sensor.voltage must be positive");
+    assert_scenario_error(&[("theta = 0.3,   a = 0.02 }", "theta = 0.0,   a = 0.02 }")], 16, "filter.initial_sd.theta must be positive");
+    assert_scenario_error(&[("measurement_sd = 2e-7", "measurement_sd = -2e-7")], 18, "filter.measurement_sd must be positive");
+    assert_scenario_error(&[("theta = 3.2e-3, a = 3.2e-4 }", "theta = -3.2e-3, a = 3.2e-4 }")], 17, "filter.process_sd.theta must not be negative");
+    assert_scenario_error(&[("[object]\nconductivity = 0.0", "[object]\nconductivity = -0.1")], 11, "object.conductivity must be 0 (insulator), positive, or inf");
+    assert_scenario_error(&[("initial    = { d = 0.146, theta = 0.494, a = 0.0105 }", "initial    = { d = 0.146, theta = 0.494, a = 0.0 }")], 15, "the sphere radius a must be positive");
+}
+
+#[test]
+fn zero_and_infinite_object_conductivities_are_accepted() {
+    for value in ["0", "inf", "2.5"] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = scenario(dir.path(), &[("[object]\nconductivity = 0.0", &format!("[object]\nconductivity = {value}"))]);
+        let (code, stderr) = run(dir.path(), &path, &[]);
+        assert_eq!(code, 0, "{value}: {stderr}");
+    }
+}
+
+#[test]
+fn electrode_layout_errors() {
+    assert_scenario_error(
+        &[("electrodes = [\n  { x = -0.100, radius = 0.0100 }, { x = -0.030, radius = 0.0084 },\n  { x =  0.040, radius = 0.0091 }, { x =  0.100, radius = 0.0089 },\n]", "electrodes = [ { x = -0.100, radius = 0.0100 } ]")],
+        6,
+        "needs at least 2 electrodes",
+    );
+    assert_scenario_error(&[("{ x =  0.040, radius = 0.0091 }", "{ x = -0.020, radius = 0.0091 }")], 8, "electrode E2 overlaps electrode E1");
+}
+
+#[test]
+fn an_initial_sphere_overlapping_an_electrode_is_an_error() {
+    assert_scenario_error(&[("initial    = { d = 0.146, theta = 0.494, a = 0.0105 }", "initial    = { d = 0.1, theta = 0.05, a = 0.02 }")], 15, "overlaps electrode E3");
+}
+
+const CORNER: &str = r#"scene = "corner"
+[medium]
+conductivity = 0.04
+[sensor]
+voltage = 5.0
+electrodes = [ { x = -0.1, radius = 0.01 }, { x = 0.0, radius = 0.008 }, { x = 0.1, radius = 0.009 } ]
+[filter]
+initial    = { dx = 0.05, dy = 0.2, theta_c = 0.0, d = 0.2, theta = 0.4, a = 0.015 }
+initial_sd = { dx = 0.1, dy = 0.1, theta_c = 0.2, d = 0.1, theta = 0.3, a = 0.02 }
+process_sd = { dx = 1e-3, dy = 1e-3, theta_c = 3e-3, d = 1e-3, theta = 3e-3, a = 3e-4 }
+measurement_sd = 2e-7
+"#;
+
+#[test]
+fn an_initial_sensor_outside_the_walls_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scenario.toml");
+    std::fs::write(&path, CORNER).unwrap();
+    let output = elocate().args(["simulate"]).arg(&path).arg("--out").arg(dir.path().join("x.csv")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr.contains("scenario.toml:8:") && stderr.contains("the sensor is outside the walls"), "{stderr}");
+}
+
+#[test]
+fn cube_rules() {
+    assert_scenario_error(&[("scene = \"sphere\"", "scene = \"cube\"")], 10, "scene \"cube\" needs object.side");
+    assert_scenario_error(&[("[object]\nconductivity = 0.0", "[object]\nconductivity = 0.0\nside = 0.04")], 12, "object.side is for scene \"cube\" only");
+}
+
+#[test]
+fn set_overrides_go_through_the_same_validation() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let (code, stderr) = run(dir.path(), &path, &["--set", "sensor.voltage=-1"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("argument `--set sensor.voltage=-1`: sensor.voltage must be positive"), "{stderr}");
+    let (code, stderr) = run(dir.path(), &path, &["--set", "filter.alpah=0.5"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("--set filter.alpah=0.5") && stderr.contains("unknown field `alpah`"), "{stderr}");
+    let (code, stderr) = run(dir.path(), &path, &["--set", "filter.alpha=fast"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("--set filter.alpha=fast") && stderr.contains("invalid type"), "{stderr}");
+    let (code, stderr) = run(dir.path(), &path, &["--set", "noequals"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("expected KEY=VALUE"), "{stderr}");
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("out/summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn set_overrides_change_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    assert_eq!(run(dir.path(), &path, &[]).0, 0);
+    let default = summary(dir.path());
+    // A tiny initial spread in d keeps the estimate near the initial 0.3 m for the first row.
+    let (code, stderr) = run(dir.path(), &path, &["--set", "filter.initial.d=0.3", "--set", "filter.alpha=0.5", "--set", "model.multipole_order=8", "--set", "sensor.electrodes.1.radius=0.0085"]);
+    assert_eq!(code, 0, "{stderr}");
+    let changed = summary(dir.path());
+    assert_ne!(default["final"]["d"], changed["final"]["d"]);
+    let first_row = std::fs::read_to_string(dir.path().join("out/estimates.csv")).unwrap();
+    assert!(first_row.lines().count() == 1002);
+}
+
+// ---- CSV input ----
+
+fn csv_error(content: &str, line: usize, rule: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let csv = dir.path().join("data.csv");
+    std::fs::write(&csv, content).unwrap();
+    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--out").arg(dir.path().join("out")).arg("--no-recording").output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{content}: {stderr}");
+    let location = format!("data.csv:{line}:");
+    assert!(stderr.contains(&location), "expected {location} in {stderr}");
+    assert!(stderr.contains(rule), "expected {rule:?} in {stderr}");
+    assert!(!stderr.contains("panicked"));
+}
+
+const HEADER: &str = "t,v,omega,i1,i2,i3\n";
+const ROW0: &str = "0,0.04,0,0.0074221,0.0061069,0.0060229\n";
+
+#[test]
+fn csv_errors_name_line_and_column() {
+    csv_error(&format!("{HEADER}{ROW0}0.01,inf,0,0.0074,0.0061,0.0060\n"), 3, "column `v`: inf is not finite");
+    csv_error(&format!("{HEADER}{ROW0}inf,0.04,0,0.0074,0.0061,0.0060\n"), 3, "column `t`: inf is not finite");
+    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,-inf,0.0074,0.0061,0.0060\n"), 3, "column `omega`");
+    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,inf,0.0060\n"), 3, "column `i2`: inf is not finite");
+    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,abc,0.0060\n"), 3, "column `i2`: `abc` is not a number");
+    csv_error(&format!("{HEADER}{ROW0}0,0.04,0,0.0074,0.0061,0.0060\n"), 3, "t must increase strictly");
+    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,0.0061\n"), 3, "ragged row");
+    csv_error(&format!("{HEADER}{ROW0}0.01,,0,0.0074,0.0061,0.0060\n"), 3, "column `v`: empty cell");
+    csv_error(&format!("t,v,i1,i2,i3\n{ROW0}"), 1, "missing required column `omega`");
+    csv_error(HEADER, 2, "no data rows");
+    csv_error("t,v,omega,i1,i2,i3,true_d\n0,0.04,0,0.0074,0.0061,0.006,0.2\n", 1, "incomplete truth");
+    csv_error("t,v,omega,i1,i1,i2,i3\n", 1, "duplicate column `i1`");
+}
+
+#[test]
+fn an_empty_file_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let csv = dir.path().join("data.csv");
+    std::fs::write(&csv, "").unwrap();
+    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--no-recording").arg("--out").arg(dir.path().join("o")).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("data.csv: empty file"));
+}
+
+#[test]
+fn empty_and_nan_currents_are_missing_measurements_and_extra_columns_are_named_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let original = std::fs::read_to_string(repo("fixtures/sphere.csv")).unwrap();
+    let mut lines: Vec<String> = original.lines().map(|l| format!("{l},x")).collect();
+    lines[0] = lines[0].replace(",x", ",comment");
+    for k in 200..260 {
+        let mut fields: Vec<String> = lines[k].split(',').map(str::to_string).collect();
+        fields[4] = if k % 2 == 0 { String::new() } else { "NaN".into() };
+        lines[k] = fields.join(",");
+    }
+    let csv = dir.path().join("gappy.csv");
+    std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
+    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--out").arg(dir.path().join("out")).arg("--no-recording").output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    assert_eq!(stderr.matches("comment").count(), 1, "{stderr}");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("missing rows 60"), "{stdout}");
+    let estimates = std::fs::read_to_string(dir.path().join("out/estimates.csv")).unwrap();
+    assert!(!estimates.to_lowercase().contains("nan"));
+    // Rows without a measurement have an empty NIS cell; the others a number.
+    let nis_column = estimates.lines().next().unwrap().split(',').position(|c| c == "nis").unwrap();
+    let empty = estimates.lines().skip(1).filter(|l| l.split(',').nth(nis_column) == Some("")).count();
+    assert_eq!(empty, 60);
+    let s = summary(dir.path());
+    assert!(s["position_error_final"].as_f64().unwrap() < 0.002, "{s}");
+}
+
+#[test]
+fn a_failed_run_leaves_earlier_outputs_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    assert_eq!(run(dir.path(), &path, &[]).0, 0);
+    let before = std::fs::read(dir.path().join("out/estimates.csv")).unwrap();
+    let summary_before = std::fs::read(dir.path().join("out/summary.json")).unwrap();
+    let csv = dir.path().join("bad.csv");
+    std::fs::write(&csv, format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,inf,0.0060\n")).unwrap();
+    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--out").arg(dir.path().join("out")).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert_eq!(std::fs::read(dir.path().join("out/estimates.csv")).unwrap(), before);
+    assert_eq!(std::fs::read(dir.path().join("out/summary.json")).unwrap(), summary_before);
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path().join("out")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    assert!(leftovers.is_empty());
+}
+
+#[test]
+fn usage_errors_exit_2_and_help_exits_0() {
+    assert_eq!(elocate().arg("run").output().unwrap().status.code(), Some(2));
+    assert_eq!(elocate().arg("frobnicate").output().unwrap().status.code(), Some(2));
+    assert_eq!(elocate().arg("--help").output().unwrap().status.code(), Some(0));
+    let missing = elocate().args(["run", "does-not-exist.toml", "--no-recording"]).output().unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("does-not-exist.toml: cannot read"));
+}
