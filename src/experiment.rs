@@ -272,8 +272,15 @@ pub fn parse_experiment(
         }
     }
     if experiment.t.is_empty() {
-        let after_header = Location::File { path: path.to_path_buf(), line: 2, column: 1 };
-        return Err(InputError::at(after_header, "no data rows after the header"));
+        let after_header = Location::File {
+            path: path.to_path_buf(),
+            line: 2,
+            column: 1,
+        };
+        return Err(InputError::at(
+            after_header,
+            "no data rows after the header",
+        ));
     }
     Ok(experiment)
 }

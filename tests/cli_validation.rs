@@ -57,7 +57,10 @@ fn run(dir: &Path, scenario: &Path, extra: &[&str]) -> (i32, String) {
         .args(extra)
         .output()
         .unwrap();
-    (output.status.code().unwrap_or(-1), String::from_utf8_lossy(&output.stderr).into_owned())
+    (
+        output.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
 }
 
 /// Asserts exit 2 and a message `scenario.toml:LINE:COL: …RULE…`.
@@ -67,10 +70,20 @@ fn assert_scenario_error(replacements: &[(&str, &str)], line: usize, rule: &str)
     let (code, stderr) = run(dir.path(), &path, &[]);
     assert_eq!(code, 2, "{replacements:?}: {stderr}");
     let location = format!("scenario.toml:{line}:");
-    assert!(stderr.contains(&location), "{replacements:?}: expected {location} in {stderr}");
-    assert!(stderr.contains(rule), "{replacements:?}: expected {rule:?} in {stderr}");
+    assert!(
+        stderr.contains(&location),
+        "{replacements:?}: expected {location} in {stderr}"
+    );
+    assert!(
+        stderr.contains(rule),
+        "{replacements:?}: expected {rule:?} in {stderr}"
+    );
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert_eq!(stderr.lines().filter(|l| l.starts_with("error:")).count(), 1, "one message: {stderr}");
+    assert_eq!(
+        stderr.lines().filter(|l| l.starts_with("error:")).count(),
+        1,
+        "one message: {stderr}"
+    );
 }
 
 #[test]
@@ -83,53 +96,172 @@ fn the_base_scenario_runs() {
 
 #[test]
 fn syntax_errors_name_line_and_column() {
-    assert_scenario_error(&[("voltage = 5.0", "voltage = = 5.0")], 5, "scenario.toml:5:11");
+    assert_scenario_error(
+        &[("voltage = 5.0", "voltage = = 5.0")],
+        5,
+        "scenario.toml:5:11",
+    );
 }
 
 #[test]
 fn unknown_keys_are_errors() {
-    assert_scenario_error(&[("[medium]\n", "[medium]\nsalinity = 3\n")], 3, "unknown field `salinity`");
-    assert_scenario_error(&[("measurement_sd = 2e-7", "measurement_sd = 2e-7\nalpah = 1.0")], 19, "unknown field `alpah`");
-    assert_scenario_error(&[("{ x = -0.030, radius = 0.0084 }", "{ x = -0.030, radius = 0.0084, z = 1.0 }")], 7, "unknown field `z`");
+    assert_scenario_error(
+        &[("[medium]\n", "[medium]\nsalinity = 3\n")],
+        3,
+        "unknown field `salinity`",
+    );
+    assert_scenario_error(
+        &[(
+            "measurement_sd = 2e-7",
+            "measurement_sd = 2e-7\nalpah = 1.0",
+        )],
+        19,
+        "unknown field `alpah`",
+    );
+    assert_scenario_error(
+        &[(
+            "{ x = -0.030, radius = 0.0084 }",
+            "{ x = -0.030, radius = 0.0084, z = 1.0 }",
+        )],
+        7,
+        "unknown field `z`",
+    );
 }
 
 #[test]
 fn wrong_types_are_errors() {
-    assert_scenario_error(&[("voltage = 5.0", "voltage = \"five\"")], 5, "invalid type");
-    assert_scenario_error(&[("multipole_order = 1", "multipole_order = 1.5")], 13, "invalid type");
+    assert_scenario_error(
+        &[("voltage = 5.0", "voltage = \"five\"")],
+        5,
+        "invalid type",
+    );
+    assert_scenario_error(
+        &[("multipole_order = 1", "multipole_order = 1.5")],
+        13,
+        "invalid type",
+    );
 }
 
 #[test]
 fn an_unknown_scene_is_an_error() {
-    assert_scenario_error(&[("scene = \"sphere\"", "scene = \"torus\"")], 1, "unknown variant `torus`");
+    assert_scenario_error(
+        &[("scene = \"sphere\"", "scene = \"torus\"")],
+        1,
+        "unknown variant `torus`",
+    );
 }
 
 #[test]
 fn missing_and_unknown_states_are_errors() {
-    assert_scenario_error(&[("initial    = { d = 0.146, theta = 0.494, a = 0.0105 }", "initial    = { d = 0.146, theta = 0.494 }")], 15, "filter.initial: missing state `a`");
-    assert_scenario_error(&[("initial_sd = { d = 0.1,   theta = 0.3,   a = 0.02 }", "initial_sd = { d = 0.1, a = 0.02 }")], 16, "filter.initial_sd: missing state `theta`");
-    assert_scenario_error(&[("process_sd = { d = 1e-3,  theta = 3.2e-3, a = 3.2e-4 }", "process_sd = { theta = 3.2e-3, a = 3.2e-4 }")], 17, "filter.process_sd: missing state `d`");
-    assert_scenario_error(&[("initial    = { d = 0.146,", "initial    = { dist = 0.1, d = 0.146,")], 15, "unknown state `dist`");
+    assert_scenario_error(
+        &[(
+            "initial    = { d = 0.146, theta = 0.494, a = 0.0105 }",
+            "initial    = { d = 0.146, theta = 0.494 }",
+        )],
+        15,
+        "filter.initial: missing state `a`",
+    );
+    assert_scenario_error(
+        &[(
+            "initial_sd = { d = 0.1,   theta = 0.3,   a = 0.02 }",
+            "initial_sd = { d = 0.1, a = 0.02 }",
+        )],
+        16,
+        "filter.initial_sd: missing state `theta`",
+    );
+    assert_scenario_error(
+        &[(
+            "process_sd = { d = 1e-3,  theta = 3.2e-3, a = 3.2e-4 }",
+            "process_sd = { theta = 3.2e-3, a = 3.2e-4 }",
+        )],
+        17,
+        "filter.process_sd: missing state `d`",
+    );
+    assert_scenario_error(
+        &[(
+            "initial    = { d = 0.146,",
+            "initial    = { dist = 0.1, d = 0.146,",
+        )],
+        15,
+        "unknown state `dist`",
+    );
 }
 
 #[test]
 fn non_positive_values_are_errors() {
-    assert_scenario_error(&[("{ x =  0.040, radius = 0.0091 }", "{ x =  0.040, radius = 0.0 }")], 8, "sensor.electrodes[2].radius must be positive");
-    assert_scenario_error(&[("{ x = -0.100, radius = 0.0100 }", "{ x = -0.100, radius = -0.01 }")], 7, "sensor.electrodes[0].radius must be positive");
-    assert_scenario_error(&[("conductivity = 0.04", "conductivity = 0.0")], 3, "medium.conductivity must be positive");
-    assert_scenario_error(&[("voltage = 5.0", "voltage = -5.0")], 5, "sensor.voltage must be positive");
-    assert_scenario_error(&[("theta = 0.3,   a = 0.02 }", "theta = 0.0,   a = 0.02 }")], 16, "filter.initial_sd.theta must be positive");
-    assert_scenario_error(&[("measurement_sd = 2e-7", "measurement_sd = -2e-7")], 18, "filter.measurement_sd must be positive");
-    assert_scenario_error(&[("theta = 3.2e-3, a = 3.2e-4 }", "theta = -3.2e-3, a = 3.2e-4 }")], 17, "filter.process_sd.theta must not be negative");
-    assert_scenario_error(&[("[object]\nconductivity = 0.0", "[object]\nconductivity = -0.1")], 11, "object.conductivity must be 0 (insulator), positive, or inf");
-    assert_scenario_error(&[("initial    = { d = 0.146, theta = 0.494, a = 0.0105 }", "initial    = { d = 0.146, theta = 0.494, a = 0.0 }")], 15, "the sphere radius a must be positive");
+    assert_scenario_error(
+        &[(
+            "{ x =  0.040, radius = 0.0091 }",
+            "{ x =  0.040, radius = 0.0 }",
+        )],
+        8,
+        "sensor.electrodes[2].radius must be positive",
+    );
+    assert_scenario_error(
+        &[(
+            "{ x = -0.100, radius = 0.0100 }",
+            "{ x = -0.100, radius = -0.01 }",
+        )],
+        7,
+        "sensor.electrodes[0].radius must be positive",
+    );
+    assert_scenario_error(
+        &[("conductivity = 0.04", "conductivity = 0.0")],
+        3,
+        "medium.conductivity must be positive",
+    );
+    assert_scenario_error(
+        &[("voltage = 5.0", "voltage = -5.0")],
+        5,
+        "sensor.voltage must be positive",
+    );
+    assert_scenario_error(
+        &[("theta = 0.3,   a = 0.02 }", "theta = 0.0,   a = 0.02 }")],
+        16,
+        "filter.initial_sd.theta must be positive",
+    );
+    assert_scenario_error(
+        &[("measurement_sd = 2e-7", "measurement_sd = -2e-7")],
+        18,
+        "filter.measurement_sd must be positive",
+    );
+    assert_scenario_error(
+        &[(
+            "theta = 3.2e-3, a = 3.2e-4 }",
+            "theta = -3.2e-3, a = 3.2e-4 }",
+        )],
+        17,
+        "filter.process_sd.theta must not be negative",
+    );
+    assert_scenario_error(
+        &[(
+            "[object]\nconductivity = 0.0",
+            "[object]\nconductivity = -0.1",
+        )],
+        11,
+        "object.conductivity must be 0 (insulator), positive, or inf",
+    );
+    assert_scenario_error(
+        &[(
+            "initial    = { d = 0.146, theta = 0.494, a = 0.0105 }",
+            "initial    = { d = 0.146, theta = 0.494, a = 0.0 }",
+        )],
+        15,
+        "the sphere radius a must be positive",
+    );
 }
 
 #[test]
 fn zero_and_infinite_object_conductivities_are_accepted() {
     for value in ["0", "inf", "2.5"] {
         let dir = tempfile::tempdir().unwrap();
-        let path = scenario(dir.path(), &[("[object]\nconductivity = 0.0", &format!("[object]\nconductivity = {value}"))]);
+        let path = scenario(
+            dir.path(),
+            &[(
+                "[object]\nconductivity = 0.0",
+                &format!("[object]\nconductivity = {value}"),
+            )],
+        );
         let (code, stderr) = run(dir.path(), &path, &[]);
         assert_eq!(code, 0, "{value}: {stderr}");
     }
@@ -138,16 +270,33 @@ fn zero_and_infinite_object_conductivities_are_accepted() {
 #[test]
 fn electrode_layout_errors() {
     assert_scenario_error(
-        &[("electrodes = [\n  { x = -0.100, radius = 0.0100 }, { x = -0.030, radius = 0.0084 },\n  { x =  0.040, radius = 0.0091 }, { x =  0.100, radius = 0.0089 },\n]", "electrodes = [ { x = -0.100, radius = 0.0100 } ]")],
+        &[(
+            "electrodes = [\n  { x = -0.100, radius = 0.0100 }, { x = -0.030, radius = 0.0084 },\n  { x =  0.040, radius = 0.0091 }, { x =  0.100, radius = 0.0089 },\n]",
+            "electrodes = [ { x = -0.100, radius = 0.0100 } ]",
+        )],
         6,
         "needs at least 2 electrodes",
     );
-    assert_scenario_error(&[("{ x =  0.040, radius = 0.0091 }", "{ x = -0.020, radius = 0.0091 }")], 8, "electrode E2 overlaps electrode E1");
+    assert_scenario_error(
+        &[(
+            "{ x =  0.040, radius = 0.0091 }",
+            "{ x = -0.020, radius = 0.0091 }",
+        )],
+        8,
+        "electrode E2 overlaps electrode E1",
+    );
 }
 
 #[test]
 fn an_initial_sphere_overlapping_an_electrode_is_an_error() {
-    assert_scenario_error(&[("initial    = { d = 0.146, theta = 0.494, a = 0.0105 }", "initial    = { d = 0.1, theta = 0.05, a = 0.02 }")], 15, "overlaps electrode E3");
+    assert_scenario_error(
+        &[(
+            "initial    = { d = 0.146, theta = 0.494, a = 0.0105 }",
+            "initial    = { d = 0.1, theta = 0.05, a = 0.02 }",
+        )],
+        15,
+        "overlaps electrode E3",
+    );
 }
 
 const CORNER: &str = r#"scene = "corner"
@@ -168,16 +317,36 @@ fn an_initial_sensor_outside_the_walls_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("scenario.toml");
     std::fs::write(&path, CORNER).unwrap();
-    let output = elocate().args(["simulate"]).arg(&path).arg("--out").arg(dir.path().join("x.csv")).output().unwrap();
+    let output = elocate()
+        .args(["simulate"])
+        .arg(&path)
+        .arg("--out")
+        .arg(dir.path().join("x.csv"))
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2));
-    assert!(stderr.contains("scenario.toml:8:") && stderr.contains("the sensor is outside the walls"), "{stderr}");
+    assert!(
+        stderr.contains("scenario.toml:8:") && stderr.contains("the sensor is outside the walls"),
+        "{stderr}"
+    );
 }
 
 #[test]
 fn cube_rules() {
-    assert_scenario_error(&[("scene = \"sphere\"", "scene = \"cube\"")], 10, "scene \"cube\" needs object.side");
-    assert_scenario_error(&[("[object]\nconductivity = 0.0", "[object]\nconductivity = 0.0\nside = 0.04")], 12, "object.side is for scene \"cube\" only");
+    assert_scenario_error(
+        &[("scene = \"sphere\"", "scene = \"cube\"")],
+        10,
+        "scene \"cube\" needs object.side",
+    );
+    assert_scenario_error(
+        &[(
+            "[object]\nconductivity = 0.0",
+            "[object]\nconductivity = 0.0\nside = 0.04",
+        )],
+        12,
+        "object.side is for scene \"cube\" only",
+    );
 }
 
 #[test]
@@ -186,13 +355,22 @@ fn set_overrides_go_through_the_same_validation() {
     let path = scenario(dir.path(), &[]);
     let (code, stderr) = run(dir.path(), &path, &["--set", "sensor.voltage=-1"]);
     assert_eq!(code, 2);
-    assert!(stderr.contains("argument `--set sensor.voltage=-1`: sensor.voltage must be positive"), "{stderr}");
+    assert!(
+        stderr.contains("argument `--set sensor.voltage=-1`: sensor.voltage must be positive"),
+        "{stderr}"
+    );
     let (code, stderr) = run(dir.path(), &path, &["--set", "filter.alpah=0.5"]);
     assert_eq!(code, 2);
-    assert!(stderr.contains("--set filter.alpah=0.5") && stderr.contains("unknown field `alpah`"), "{stderr}");
+    assert!(
+        stderr.contains("--set filter.alpah=0.5") && stderr.contains("unknown field `alpah`"),
+        "{stderr}"
+    );
     let (code, stderr) = run(dir.path(), &path, &["--set", "filter.alpha=fast"]);
     assert_eq!(code, 2);
-    assert!(stderr.contains("--set filter.alpha=fast") && stderr.contains("invalid type"), "{stderr}");
+    assert!(
+        stderr.contains("--set filter.alpha=fast") && stderr.contains("invalid type"),
+        "{stderr}"
+    );
     let (code, stderr) = run(dir.path(), &path, &["--set", "noequals"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("expected KEY=VALUE"), "{stderr}");
@@ -209,7 +387,20 @@ fn set_overrides_change_the_run() {
     assert_eq!(run(dir.path(), &path, &[]).0, 0);
     let default = summary(dir.path());
     // A tiny initial spread in d keeps the estimate near the initial 0.3 m for the first row.
-    let (code, stderr) = run(dir.path(), &path, &["--set", "filter.initial.d=0.3", "--set", "filter.alpha=0.5", "--set", "model.multipole_order=8", "--set", "sensor.electrodes.1.radius=0.0085"]);
+    let (code, stderr) = run(
+        dir.path(),
+        &path,
+        &[
+            "--set",
+            "filter.initial.d=0.3",
+            "--set",
+            "filter.alpha=0.5",
+            "--set",
+            "model.multipole_order=8",
+            "--set",
+            "sensor.electrodes.1.radius=0.0085",
+        ],
+    );
     assert_eq!(code, 0, "{stderr}");
     let changed = summary(dir.path());
     assert_ne!(default["final"]["d"], changed["final"]["d"]);
@@ -224,11 +415,23 @@ fn csv_error(content: &str, line: usize, rule: &str) {
     let path = scenario(dir.path(), &[]);
     let csv = dir.path().join("data.csv");
     std::fs::write(&csv, content).unwrap();
-    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--out").arg(dir.path().join("out")).arg("--no-recording").output().unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--data")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .arg("--no-recording")
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{content}: {stderr}");
     let location = format!("data.csv:{line}:");
-    assert!(stderr.contains(&location), "expected {location} in {stderr}");
+    assert!(
+        stderr.contains(&location),
+        "expected {location} in {stderr}"
+    );
     assert!(stderr.contains(rule), "expected {rule:?} in {stderr}");
     assert!(!stderr.contains("panicked"));
 }
@@ -238,17 +441,57 @@ const ROW0: &str = "0,0.04,0,0.0074221,0.0061069,0.0060229\n";
 
 #[test]
 fn csv_errors_name_line_and_column() {
-    csv_error(&format!("{HEADER}{ROW0}0.01,inf,0,0.0074,0.0061,0.0060\n"), 3, "column `v`: inf is not finite");
-    csv_error(&format!("{HEADER}{ROW0}inf,0.04,0,0.0074,0.0061,0.0060\n"), 3, "column `t`: inf is not finite");
-    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,-inf,0.0074,0.0061,0.0060\n"), 3, "column `omega`");
-    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,inf,0.0060\n"), 3, "column `i2`: inf is not finite");
-    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,abc,0.0060\n"), 3, "column `i2`: `abc` is not a number");
-    csv_error(&format!("{HEADER}{ROW0}0,0.04,0,0.0074,0.0061,0.0060\n"), 3, "t must increase strictly");
-    csv_error(&format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,0.0061\n"), 3, "ragged row");
-    csv_error(&format!("{HEADER}{ROW0}0.01,,0,0.0074,0.0061,0.0060\n"), 3, "column `v`: empty cell");
-    csv_error(&format!("t,v,i1,i2,i3\n{ROW0}"), 1, "missing required column `omega`");
+    csv_error(
+        &format!("{HEADER}{ROW0}0.01,inf,0,0.0074,0.0061,0.0060\n"),
+        3,
+        "column `v`: inf is not finite",
+    );
+    csv_error(
+        &format!("{HEADER}{ROW0}inf,0.04,0,0.0074,0.0061,0.0060\n"),
+        3,
+        "column `t`: inf is not finite",
+    );
+    csv_error(
+        &format!("{HEADER}{ROW0}0.01,0.04,-inf,0.0074,0.0061,0.0060\n"),
+        3,
+        "column `omega`",
+    );
+    csv_error(
+        &format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,inf,0.0060\n"),
+        3,
+        "column `i2`: inf is not finite",
+    );
+    csv_error(
+        &format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,abc,0.0060\n"),
+        3,
+        "column `i2`: `abc` is not a number",
+    );
+    csv_error(
+        &format!("{HEADER}{ROW0}0,0.04,0,0.0074,0.0061,0.0060\n"),
+        3,
+        "t must increase strictly",
+    );
+    csv_error(
+        &format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,0.0061\n"),
+        3,
+        "ragged row",
+    );
+    csv_error(
+        &format!("{HEADER}{ROW0}0.01,,0,0.0074,0.0061,0.0060\n"),
+        3,
+        "column `v`: empty cell",
+    );
+    csv_error(
+        &format!("t,v,i1,i2,i3\n{ROW0}"),
+        1,
+        "missing required column `omega`",
+    );
     csv_error(HEADER, 2, "no data rows");
-    csv_error("t,v,omega,i1,i2,i3,true_d\n0,0.04,0,0.0074,0.0061,0.006,0.2\n", 1, "incomplete truth");
+    csv_error(
+        "t,v,omega,i1,i2,i3,true_d\n0,0.04,0,0.0074,0.0061,0.006,0.2\n",
+        1,
+        "incomplete truth",
+    );
     csv_error("t,v,omega,i1,i1,i2,i3\n", 1, "duplicate column `i1`");
 }
 
@@ -258,7 +501,16 @@ fn an_empty_file_is_an_error() {
     let path = scenario(dir.path(), &[]);
     let csv = dir.path().join("data.csv");
     std::fs::write(&csv, "").unwrap();
-    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--no-recording").arg("--out").arg(dir.path().join("o")).output().unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--data")
+        .arg(&csv)
+        .arg("--no-recording")
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .output()
+        .unwrap();
     assert_eq!(output.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&output.stderr).contains("data.csv: empty file"));
 }
@@ -272,12 +524,25 @@ fn empty_and_nan_currents_are_missing_measurements_and_extra_columns_are_named_o
     lines[0] = lines[0].replace(",x", ",comment");
     for k in 200..260 {
         let mut fields: Vec<String> = lines[k].split(',').map(str::to_string).collect();
-        fields[4] = if k % 2 == 0 { String::new() } else { "NaN".into() };
+        fields[4] = if k % 2 == 0 {
+            String::new()
+        } else {
+            "NaN".into()
+        };
         lines[k] = fields.join(",");
     }
     let csv = dir.path().join("gappy.csv");
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
-    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--out").arg(dir.path().join("out")).arg("--no-recording").output().unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--data")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .arg("--no-recording")
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(0), "{stderr}");
     assert_eq!(stderr.matches("comment").count(), 1, "{stderr}");
@@ -286,8 +551,18 @@ fn empty_and_nan_currents_are_missing_measurements_and_extra_columns_are_named_o
     let estimates = std::fs::read_to_string(dir.path().join("out/estimates.csv")).unwrap();
     assert!(!estimates.to_lowercase().contains("nan"));
     // Rows without a measurement have an empty NIS cell; the others a number.
-    let nis_column = estimates.lines().next().unwrap().split(',').position(|c| c == "nis").unwrap();
-    let empty = estimates.lines().skip(1).filter(|l| l.split(',').nth(nis_column) == Some("")).count();
+    let nis_column = estimates
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == "nis")
+        .unwrap();
+    let empty = estimates
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(nis_column) == Some(""))
+        .count();
     assert_eq!(empty, 60);
     let s = summary(dir.path());
     assert!(s["position_error_final"].as_f64().unwrap() < 0.002, "{s}");
@@ -301,21 +576,55 @@ fn a_failed_run_leaves_earlier_outputs_untouched() {
     let before = std::fs::read(dir.path().join("out/estimates.csv")).unwrap();
     let summary_before = std::fs::read(dir.path().join("out/summary.json")).unwrap();
     let csv = dir.path().join("bad.csv");
-    std::fs::write(&csv, format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,inf,0.0060\n")).unwrap();
-    let output = elocate().arg("run").arg(&path).arg("--data").arg(&csv).arg("--out").arg(dir.path().join("out")).output().unwrap();
+    std::fs::write(
+        &csv,
+        format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,inf,0.0060\n"),
+    )
+    .unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--data")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
     assert_eq!(output.status.code(), Some(2));
-    assert_eq!(std::fs::read(dir.path().join("out/estimates.csv")).unwrap(), before);
-    assert_eq!(std::fs::read(dir.path().join("out/summary.json")).unwrap(), summary_before);
-    let leftovers: Vec<_> = std::fs::read_dir(dir.path().join("out")).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    assert_eq!(
+        std::fs::read(dir.path().join("out/estimates.csv")).unwrap(),
+        before
+    );
+    assert_eq!(
+        std::fs::read(dir.path().join("out/summary.json")).unwrap(),
+        summary_before
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path().join("out"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
     assert!(leftovers.is_empty());
 }
 
 #[test]
 fn usage_errors_exit_2_and_help_exits_0() {
-    assert_eq!(elocate().arg("run").output().unwrap().status.code(), Some(2));
-    assert_eq!(elocate().arg("frobnicate").output().unwrap().status.code(), Some(2));
-    assert_eq!(elocate().arg("--help").output().unwrap().status.code(), Some(0));
-    let missing = elocate().args(["run", "does-not-exist.toml", "--no-recording"]).output().unwrap();
+    assert_eq!(
+        elocate().arg("run").output().unwrap().status.code(),
+        Some(2)
+    );
+    assert_eq!(
+        elocate().arg("frobnicate").output().unwrap().status.code(),
+        Some(2)
+    );
+    assert_eq!(
+        elocate().arg("--help").output().unwrap().status.code(),
+        Some(0)
+    );
+    let missing = elocate()
+        .args(["run", "does-not-exist.toml", "--no-recording"])
+        .output()
+        .unwrap();
     assert_eq!(missing.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("does-not-exist.toml: cannot read"));
 }

@@ -19,15 +19,25 @@ fn load(path: &str, overrides: &[&str]) -> Scenario {
     Scenario::load(&repo(path), &overrides).expect("scenario")
 }
 
-fn summarise(scenario: &Scenario, experiment: &Experiment, options: RunOptions) -> (Summary, Option<Summary>) {
+fn summarise(
+    scenario: &Scenario,
+    experiment: &Experiment,
+    options: RunOptions,
+) -> (Summary, Option<Summary>) {
     let output = run(scenario, experiment, options).expect("run");
-    let smoothed = output.smoothed.as_ref().map(|s| Summary::of(&output, s, 0.0));
+    let smoothed = output
+        .smoothed
+        .as_ref()
+        .map(|s| Summary::of(&output, s, 0.0));
     (Summary::of(&output, &output.records, 0.0), smoothed)
 }
 
 fn final_errors(s: &Summary) -> (f64, f64) {
     let truth = s.truth.as_ref().expect("truth");
-    (truth.position_error_final, truth.final_error[s.names.iter().position(|n| *n == "a").unwrap()].abs())
+    (
+        truth.position_error_final,
+        truth.final_error[s.names.iter().position(|n| *n == "a").unwrap()].abs(),
+    )
 }
 
 /// The first time after which the centre error stays below `limit`.
@@ -36,7 +46,8 @@ fn settled_after(scenario: &Scenario, experiment: &Experiment, limit: f64) -> f6
     let n = output.states();
     let mut settled = output.records.last().unwrap().t;
     for r in output.records.iter().rev() {
-        if elocate::run::position_error(output.scene, &r.state[..n], &r.truth.unwrap()[..n]) > limit {
+        if elocate::run::position_error(output.scene, &r.state[..n], &r.truth.unwrap()[..n]) > limit
+        {
             break;
         }
         settled = r.t;
@@ -50,7 +61,11 @@ fn paper_sphere_fixture() {
     let experiment = load_experiment(&scenario, None).unwrap();
     let (s, _) = summarise(&scenario, &experiment, RunOptions::default());
     let (position, radius) = final_errors(&s);
-    eprintln!("sphere: final centre error {:.3} mm, radius error {:.3} mm", position * 1e3, radius * 1e3);
+    eprintln!(
+        "sphere: final centre error {:.3} mm, radius error {:.3} mm",
+        position * 1e3,
+        radius * 1e3
+    );
     // Measured: 0.27 mm and 0.24 mm.
     assert!(position < 1.0e-3 && radius < 1.0e-3);
     let settled = settled_after(&scenario, &experiment, 5e-3);
@@ -66,7 +81,11 @@ fn paper_cube_fixture() {
     let (s, _) = summarise(&scenario, &experiment, RunOptions::default());
     let (position, radius) = final_errors(&s);
     let ratio = s.a_over_side.unwrap();
-    eprintln!("cube: final centre error {:.3} mm, radius error {:.3} mm, a/side {ratio:.4}", position * 1e3, radius * 1e3);
+    eprintln!(
+        "cube: final centre error {:.3} mm, radius error {:.3} mm, a/side {ratio:.4}",
+        position * 1e3,
+        radius * 1e3
+    );
     // Measured: 0.41 mm, 0.09 mm, a/side = 0.6366 (simulated with a = 0.6389 side).
     assert!(position < 1.5e-3 && radius < 1.0e-3);
     assert!((0.62..0.66).contains(&ratio));
@@ -79,16 +98,31 @@ fn paper_corner_fixture() {
     let (s, _) = summarise(&scenario, &experiment, RunOptions::default());
     let truth = s.truth.as_ref().unwrap();
     let (position, radius) = final_errors(&s);
-    eprintln!("corner: final centre error {:.3} mm, radius error {:.3} mm, wall errors dx {:.3} mm, dy {:.3} mm, θc {:.4} rad", position * 1e3, radius * 1e3, truth.final_error[0] * 1e3, truth.final_error[1] * 1e3, truth.final_error[2]);
+    eprintln!(
+        "corner: final centre error {:.3} mm, radius error {:.3} mm, wall errors dx {:.3} mm, dy {:.3} mm, θc {:.4} rad",
+        position * 1e3,
+        radius * 1e3,
+        truth.final_error[0] * 1e3,
+        truth.final_error[1] * 1e3,
+        truth.final_error[2]
+    );
     // Measured: 0.11 mm, 0.14 mm; walls dx −0.04 mm, dy −0.19 mm, θc 0.0003 rad.
     assert!(position < 1.0e-3 && radius < 1.0e-3);
-    assert!(truth.final_error[0].abs() < 1e-3 && truth.final_error[1].abs() < 3e-3 && truth.final_error[2].abs() < 5e-3);
+    assert!(
+        truth.final_error[0].abs() < 1e-3
+            && truth.final_error[1].abs() < 3e-3
+            && truth.final_error[2].abs() < 5e-3
+    );
 }
 
 /// The fixtures are one noise draw each; fresh seeds of the same scenarios must do as well.
 #[test]
 fn fresh_seeds_of_every_scenario() {
-    for (path, limit) in [("scenarios/sphere.toml", 2e-3), ("scenarios/cube.toml", 2e-3), ("scenarios/corner.toml", 2e-3)] {
+    for (path, limit) in [
+        ("scenarios/sphere.toml", 2e-3),
+        ("scenarios/cube.toml", 2e-3),
+        ("scenarios/corner.toml", 2e-3),
+    ] {
         let scenario = load(path, &[]);
         let mut worst: f64 = 0.0;
         for seed in 11..16 {
@@ -96,7 +130,10 @@ fn fresh_seeds_of_every_scenario() {
             let (s, _) = summarise(&scenario, &experiment, RunOptions::default());
             worst = worst.max(final_errors(&s).0);
         }
-        eprintln!("{path}: worst final centre error over seeds 11–15: {:.3} mm", worst * 1e3);
+        eprintln!(
+            "{path}: worst final centre error over seeds 11–15: {:.3} mm",
+            worst * 1e3
+        );
         assert!(worst < limit, "{path}: {worst}");
     }
 }
@@ -107,7 +144,11 @@ fn the_smoother_improves_the_mean_error() {
     let experiment = load_experiment(&scenario, None).unwrap();
     let (filtered, smoothed) = summarise(&scenario, &experiment, RunOptions { smooth: true });
     let (f, s) = (filtered.truth.unwrap(), smoothed.unwrap().truth.unwrap());
-    eprintln!("sphere: mean centre error filtered {:.2} mm, smoothed {:.2} mm", f.position_error_mean * 1e3, s.position_error_mean * 1e3);
+    eprintln!(
+        "sphere: mean centre error filtered {:.2} mm, smoothed {:.2} mm",
+        f.position_error_mean * 1e3,
+        s.position_error_mean * 1e3
+    );
     assert!(s.position_error_mean < 0.7 * f.position_error_mean);
 }
 
@@ -124,34 +165,60 @@ fn noisy_bem(scenario: &Scenario, seed: u64) -> Experiment {
 
 #[test]
 fn bem_sphere_series_beats_the_dipole() {
-    assert!(shared("bem/insulating-sphere.csv").exists(), "../shared/bem must sit beside the repository");
+    assert!(
+        shared("bem/insulating-sphere.csv").exists(),
+        "../shared/bem must sit beside the repository"
+    );
     let mut errors = Vec::new();
     for order in ["8", "1"] {
-        let scenario = load("tests/data/bem-sphere.toml", &[&format!("model.multipole_order={order}")]);
+        let scenario = load(
+            "tests/data/bem-sphere.toml",
+            &[&format!("model.multipole_order={order}")],
+        );
         let mut worst: f64 = 0.0;
         let mut radius: f64 = 0.0;
         for seed in 1..4 {
-            let (s, _) = summarise(&scenario, &noisy_bem(&scenario, seed), RunOptions::default());
+            let (s, _) = summarise(
+                &scenario,
+                &noisy_bem(&scenario, seed),
+                RunOptions::default(),
+            );
             let (p, r) = final_errors(&s);
             worst = worst.max(p);
             radius = radius.max(r);
         }
-        eprintln!("BEM sphere, L = {order}: worst final centre error {:.3} mm, radius error {:.3} mm (seeds 1–3)", worst * 1e3, radius * 1e3);
+        eprintln!(
+            "BEM sphere, L = {order}: worst final centre error {:.3} mm, radius error {:.3} mm (seeds 1–3)",
+            worst * 1e3,
+            radius * 1e3
+        );
         errors.push(worst);
     }
     // Measured: L = 8 1.33 mm (radius 0.11 mm); L = 1 6.98 mm (radius 1.05 mm).
     assert!(errors[0] < 2e-3, "L = 8: {}", errors[0]);
-    assert!(errors[0] * 2.0 < errors[1], "L = 8 {} vs L = 1 {}", errors[0], errors[1]);
+    assert!(
+        errors[0] * 2.0 < errors[1],
+        "L = 8 {} vs L = 1 {}",
+        errors[0],
+        errors[1]
+    );
 }
 
 #[test]
 fn bem_cube_equivalent_radius() {
     let scenario = load("tests/data/bem-cube.toml", &[]);
     for seed in 1..4 {
-        let (s, _) = summarise(&scenario, &noisy_bem(&scenario, seed), RunOptions::default());
+        let (s, _) = summarise(
+            &scenario,
+            &noisy_bem(&scenario, seed),
+            RunOptions::default(),
+        );
         let ratio = s.a_over_side.unwrap();
         let (p, _) = final_errors(&s);
-        eprintln!("BEM cube, seed {seed}: a/side = {ratio:.4}, final centre error {:.3} mm", p * 1e3);
+        eprintln!(
+            "BEM cube, seed {seed}: a/side = {ratio:.4}, final centre error {:.3} mm",
+            p * 1e3
+        );
         // Measured: a/side 0.620–0.629, centre error 1.7–1.8 mm. The dipole-equivalent value is
         // 0.6389; near the probe the cube's higher moments pull the fitted sphere a little smaller.
         assert!((0.58..0.70).contains(&ratio), "a/side = {ratio}");

@@ -36,11 +36,21 @@ segments = [ { duration = 2.0, v = 0.05, omega = 0.0 }, { duration = 3.0, v = 0.
 
 fn turning(scene: &str, noise: &str) -> Scenario {
     let (initial, sd) = if scene == "corner" {
-        ("{ dx = 0.5, dy = 0.3, theta_c = 0.4, d = 0.25, theta = 0.6, a = 0.03 }", "{ dx = 0.1, dy = 0.1, theta_c = 0.1, d = 0.1, theta = 0.1, a = 0.01 }")
+        (
+            "{ dx = 0.5, dy = 0.3, theta_c = 0.4, d = 0.25, theta = 0.6, a = 0.03 }",
+            "{ dx = 0.1, dy = 0.1, theta_c = 0.1, d = 0.1, theta = 0.1, a = 0.01 }",
+        )
     } else {
-        ("{ d = 0.25, theta = 0.6, a = 0.03 }", "{ d = 0.1, theta = 0.1, a = 0.01 }")
+        (
+            "{ d = 0.25, theta = 0.6, a = 0.03 }",
+            "{ d = 0.1, theta = 0.1, a = 0.01 }",
+        )
     };
-    let text = TURNING.replace("SCENE", scene).replace("INITIAL", initial).replace("SD", sd).replace("NOISE", noise);
+    let text = TURNING
+        .replace("SCENE", scene)
+        .replace("INITIAL", initial)
+        .replace("SD", sd)
+        .replace("NOISE", noise);
     Scenario::parse(std::path::Path::new("turning.toml"), text, &[]).expect("valid scenario")
 }
 
@@ -75,13 +85,27 @@ fn rows_controls_and_sphere_truth_follow_the_closed_form_arcs() {
     for k in 0..experiment.rows() {
         let t = experiment.t[k];
         assert_relative_eq!(t, k as f64 * 0.02, epsilon = 1e-12);
-        let expected_control = if t < 2.0 - 1e-9 { (0.05, 0.0) } else if t < 5.0 - 1e-9 { (0.04, 0.5) } else { (0.03, -0.3) };
-        assert_eq!((experiment.v[k], experiment.omega[k]), expected_control, "row {k}");
+        let expected_control = if t < 2.0 - 1e-9 {
+            (0.05, 0.0)
+        } else if t < 5.0 - 1e-9 {
+            (0.04, 0.5)
+        } else {
+            (0.03, -0.3)
+        };
+        assert_eq!(
+            (experiment.v[k], experiment.omega[k]),
+            expected_control,
+            "row {k}"
+        );
         let (x, y, psi) = closed_form_pose(t, 0.0);
         let relative = nalgebra::Rotation2::new(-psi) * (world - nalgebra::Vector2::new(x, y));
         let truth = experiment.truth(k).unwrap();
         assert_relative_eq!(truth[0], relative.norm(), epsilon = 1e-9);
-        assert_relative_eq!(wrap_angle(truth[1] - relative.y.atan2(relative.x)), 0.0, epsilon = 1e-9);
+        assert_relative_eq!(
+            wrap_angle(truth[1] - relative.y.atan2(relative.x)),
+            0.0,
+            epsilon = 1e-9
+        );
         assert_eq!(truth[2], 0.03);
     }
     // The last row carries the last segment's control.
@@ -107,14 +131,36 @@ fn noise_free_currents_are_the_model_exactly() {
     let experiment = elocate::simulate::simulate(&scenario, None).unwrap();
     for k in [0, 100, 375] {
         let truth = experiment.truth(k).unwrap();
-        let model = default_currents(Some((truth[0], truth[1], truth[2], ObjectConductivity::Finite(0.0))), None, 8);
+        let model = default_currents(
+            Some((
+                truth[0],
+                truth[1],
+                truth[2],
+                ObjectConductivity::Finite(0.0),
+            )),
+            None,
+            8,
+        );
         assert_eq!(experiment.currents(k).unwrap(), model.as_slice());
     }
     let corner = turning("corner", "0.0");
     let experiment = elocate::simulate::simulate(&corner, None).unwrap();
     let truth = experiment.truth(200).unwrap();
-    let walls = Corner { dx: truth[0], dy: truth[1], theta_c: truth[2] };
-    let model = default_currents(Some((truth[3], truth[4], truth[5], ObjectConductivity::Finite(0.0))), Some(walls), 8);
+    let walls = Corner {
+        dx: truth[0],
+        dy: truth[1],
+        theta_c: truth[2],
+    };
+    let model = default_currents(
+        Some((
+            truth[3],
+            truth[4],
+            truth[5],
+            ObjectConductivity::Finite(0.0),
+        )),
+        Some(walls),
+        8,
+    );
     for (a, b) in experiment.currents(200).unwrap().iter().zip(&model) {
         assert_relative_eq!(a, b, max_relative = 1e-15);
     }
@@ -124,7 +170,12 @@ fn noise_free_currents_are_the_model_exactly() {
 fn noise_has_the_requested_spread() {
     let clean = elocate::simulate::simulate(&turning("sphere", "0.0"), None).unwrap();
     let noisy = elocate::simulate::simulate(&turning("sphere", "1e-6"), None).unwrap();
-    let residuals: Vec<f64> = noisy.currents.iter().zip(&clean.currents).map(|(a, b)| a - b).collect();
+    let residuals: Vec<f64> = noisy
+        .currents
+        .iter()
+        .zip(&clean.currents)
+        .map(|(a, b)| a - b)
+        .collect();
     let sd = (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt();
     // 1128 draws: the sample sd is within 10 % of 1e-6 with overwhelming probability.
     assert!((sd - 1e-6).abs() < 1e-7, "sd = {sd}");
@@ -136,17 +187,43 @@ fn the_same_seed_gives_the_same_file() {
     let scenario = repo("scenarios/sphere.toml");
     let write = |name: &str, seed: &str| {
         let out = dir.path().join(name);
-        Command::cargo_bin("elocate").unwrap().arg("simulate").arg(&scenario).arg("--out").arg(&out).args(["--seed", seed]).assert().success();
+        Command::cargo_bin("elocate")
+            .unwrap()
+            .arg("simulate")
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out)
+            .args(["--seed", seed])
+            .assert()
+            .success();
         std::fs::read(out).unwrap()
     };
-    let (a, b, c) = (write("a.csv", "5"), write("b.csv", "5"), write("c.csv", "6"));
+    let (a, b, c) = (
+        write("a.csv", "5"),
+        write("b.csv", "5"),
+        write("c.csv", "6"),
+    );
     assert!(a == b, "the same seed gave different files");
     assert!(a != c, "different seeds gave the same file");
-    let header = String::from_utf8_lossy(&a).lines().next().unwrap().to_string();
+    let header = String::from_utf8_lossy(&a)
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
     assert_eq!(header, "t,v,omega,i1,i2,i3,true_d,true_theta,true_a");
     // The bundled fixture is the scenario's own seed.
     let fixture = std::fs::read(repo("fixtures/sphere.csv")).unwrap();
-    Command::cargo_bin("elocate").unwrap().arg("simulate").arg(&scenario).arg("--out").arg(dir.path().join("d.csv")).assert().success();
+    Command::cargo_bin("elocate")
+        .unwrap()
+        .arg("simulate")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(dir.path().join("d.csv"))
+        .assert()
+        .success();
     let again = std::fs::read(dir.path().join("d.csv")).unwrap();
-    assert!(again == fixture, "fixtures/sphere.csv is stale: regenerate it with `elocate simulate scenarios/sphere.toml --out fixtures/sphere.csv`");
+    assert!(
+        again == fixture,
+        "fixtures/sphere.csv is stale: regenerate it with `elocate simulate scenarios/sphere.toml --out fixtures/sphere.csv`"
+    );
 }

@@ -3,18 +3,26 @@
 //! walls), the world (or corner) frame under `world/…`, and whole time series sent with
 //! `send_columns`: `state/<name>/{estimate,upper,lower,truth}`, `currents/i<k>/{measured,predicted}`,
 //! `nis/{value,lower95,upper95}` and `filter/projections`. Styling is logged once, statically,
-//! and a default blueprint lays the views out.
+//! and a default blueprint lays the views out. Rerun's 2D views draw +y downwards; every 2D
+//! point is logged as (x, −y) so that the views read like the paper's figures, y to the left
+//! (sensor frame) or up (world frame).
 
 use super::drawing::{self, Point};
 use crate::error::Error;
 use crate::run::RunOutput;
 use crate::scene::SceneKind;
-use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TimeSeriesView, Vertical};
+use rerun::blueprint::components::PanelState;
+use rerun::blueprint::{
+    Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TimePanel,
+    TimeSeriesView, Vertical,
+};
 use rerun::{RecordingStream, TimeColumn};
 use std::path::Path;
 
 /// Application id of every recording.
 pub const APP_ID: &str = "elocate";
+/// Length of the wall segments drawn from the corner (m).
+const WALL_LENGTH: f64 = 0.35;
 /// Most scene frames drawn per run (the time series keep every row).
 pub const MAX_SCENE_FRAMES: usize = 400;
 
@@ -25,12 +33,22 @@ const MEASURED: u32 = 0x7f7f7fff;
 const PROBE: u32 = 0x333333ff;
 const EMITTER: u32 = 0xff7f0eff;
 
+/// A point as Rerun's 2D views should show it: (x, −y), since they draw +y downwards.
+fn screen(p: Point) -> Point {
+    [p[0], -p[1]]
+}
+
+fn screen_all(points: Vec<Point>) -> Vec<Point> {
+    points.into_iter().map(screen).collect()
+}
+
 fn failed(e: impl std::fmt::Display) -> Error {
     Error::Recording(e.to_string())
 }
 
 /// The default layout: the sensor-frame scene large, the world view, the states with their
-/// truth, the currents, and the NIS.
+/// truth, the currents, and the NIS. The side panels start collapsed so that the views get the
+/// window.
 pub fn blueprint(output: &RunOutput) -> Blueprint {
     let states: Vec<rerun::blueprint::ContainerLike> = output
         .state_names
@@ -41,33 +59,38 @@ pub fn blueprint(output: &RunOutput) -> Blueprint {
                 .into()
         })
         .collect();
-    Blueprint::new(Horizontal::new([
-        Vertical::new([
-            Spatial2DView::new("Scene (sensor frame)")
-                .with_origin("/sensor")
-                .into(),
-            Spatial2DView::new(if output.scene == SceneKind::Corner {
-                "Corner frame"
-            } else {
-                "World frame"
-            })
-            .with_origin("/world")
+    let world = if output.scene == SceneKind::Corner {
+        "Corner frame (corner at 0, 0)"
+    } else {
+        "World frame (sensor frame at t = 0)"
+    };
+    let scenes = Vertical::new([
+        Spatial2DView::new("Scene (sensor frame)")
+            .with_origin("/sensor")
             .into(),
-        ])
-        .with_row_shares([3.0, 2.0])
-        .into(),
-        Vertical::new(states).into(),
-        Vertical::new([
-            TimeSeriesView::new("Currents (A)")
-                .with_origin("/currents")
-                .into(),
-            TimeSeriesView::new("NIS").with_origin("/nis").into(),
-            TimeSeriesView::new("Projections")
-                .with_origin("/filter")
-                .into(),
-        ])
-        .into(),
-    ]))
+        Spatial2DView::new(world).with_origin("/world").into(),
+    ])
+    .with_row_shares([3.0, 2.0]);
+    let signals = Vertical::new([
+        TimeSeriesView::new("Currents (A)")
+            .with_origin("/currents")
+            .into(),
+        TimeSeriesView::new("NIS").with_origin("/nis").into(),
+        TimeSeriesView::new("Projections")
+            .with_origin("/filter")
+            .into(),
+    ]);
+    Blueprint::new(
+        Horizontal::new([scenes.into(), Vertical::new(states).into(), signals.into()])
+            .with_column_shares([2.2, 1.2, 1.2]),
+    )
+    .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+    .with_time_panel(
+        TimePanel::new()
+            .with_state(PanelState::Collapsed)
+            .with_timeline("time"),
+    )
 }
 
 /// Writes the recording of `output` to `path` (the whole file is written before returning).
@@ -269,6 +292,7 @@ fn log_scene(
             (a.min(*x), b.max(*x))
         });
     let body = [[xmin as f32 - 0.01, 0.0], [xmax as f32 + 0.01, 0.0]];
+    // Drawn in (x, −y); the axis y = 0 is its own mirror image.
     rec.log_static(
         "sensor/body",
         &rerun::LineStrips2D::new([body])
@@ -291,7 +315,7 @@ fn log_scene(
             output
                 .electrodes
                 .iter()
-                .map(|e| [e.position.x as f32, e.position.y as f32]),
+                .map(|e| screen([e.position.x as f32, e.position.y as f32])),
         )
         .with_radii(output.electrodes.iter().map(|e| e.radius as f32))
         .with_colors((0..output.electrodes.len()).map(|i| if i == 0 { EMITTER } else { PROBE }))
@@ -314,7 +338,7 @@ fn log_scene(
     )
     .map_err(failed)?;
     let columns = rerun::Ellipses2D::update_fields()
-        .with_centers(frames.iter().map(|&k| drawing::as_point(center(k))))
+        .with_centers(frames.iter().map(|&k| screen(drawing::as_point(center(k)))))
         .with_half_sizes(frames.iter().map(|&k| [radius(k), radius(k)]))
         .columns(ones.clone())
         .map_err(failed)?;
@@ -323,7 +347,14 @@ fn log_scene(
 
     let ellipses: Vec<Vec<Point>> = frames
         .iter()
-        .map(|&k| drawing::confidence_ellipse(center(k), records[k].center_covariance, 2.0, 48))
+        .map(|&k| {
+            screen_all(drawing::confidence_ellipse(
+                center(k),
+                records[k].center_covariance,
+                2.0,
+                48,
+            ))
+        })
         .collect();
     rec.log_static(
         "sensor/object/ellipse_2sigma",
@@ -357,11 +388,11 @@ fn log_scene(
                 let squares: Vec<Vec<Point>> = frames
                     .iter()
                     .map(|&k| {
-                        drawing::square(
+                        screen_all(drawing::square(
                             drawing::center(scene, &truth(k)[..n]),
                             side,
                             -world[k].heading,
-                        )
+                        ))
                     })
                     .collect();
                 rec.log_static(
@@ -389,11 +420,9 @@ fn log_scene(
                 )
                 .map_err(failed)?;
                 let columns = rerun::Ellipses2D::update_fields()
-                    .with_centers(
-                        frames
-                            .iter()
-                            .map(|&k| drawing::as_point(drawing::center(scene, &truth(k)[..n]))),
-                    )
+                    .with_centers(frames.iter().map(|&k| {
+                        screen(drawing::as_point(drawing::center(scene, &truth(k)[..n])))
+                    }))
                     .with_half_sizes(frames.iter().map(|&k| {
                         let a = drawing::radius(scene, &truth(k)[..n]) as f32;
                         [a, a]
@@ -406,8 +435,10 @@ fn log_scene(
         }
     }
     if scene == SceneKind::Corner {
-        let walls =
-            |state: &[f64]| drawing::walls_in_sensor_frame(state[0], state[1], state[2], 0.6);
+        let walls = |state: &[f64]| {
+            drawing::walls_in_sensor_frame(state[0], state[1], state[2], WALL_LENGTH)
+                .map(screen_all)
+        };
         let strips: Vec<Vec<Point>> = frames
             .iter()
             .flat_map(|&k| walls(&records[k].state))
@@ -446,7 +477,7 @@ fn log_scene(
         }
         rec.log_static(
             "world/walls",
-            &rerun::LineStrips2D::new([[[0.0, -0.8], [0.0, 0.0], [-0.8, 0.0]]])
+            &rerun::LineStrips2D::new([screen_all(vec![[0.0, -0.6], [0.0, 0.0], [-0.6, 0.0]])])
                 .with_colors([PROBE])
                 .with_radii([0.003])
                 .with_labels(["walls (corner at 0, 0)"]),
@@ -457,7 +488,7 @@ fn log_scene(
     // World view: the path of the sensor and the object, estimated (and true).
     let path: Vec<Point> = world
         .iter()
-        .map(|p| drawing::as_point(p.position))
+        .map(|p| screen(drawing::as_point(p.position)))
         .collect();
     rec.log_static(
         "world/path/estimate",
@@ -470,7 +501,7 @@ fn log_scene(
         let true_world = drawing::world_poses(output, true);
         let path: Vec<Point> = true_world
             .iter()
-            .map(|p| drawing::as_point(p.position))
+            .map(|p| screen(drawing::as_point(p.position)))
             .collect();
         rec.log_static(
             "world/path/truth",
@@ -489,7 +520,11 @@ fn log_scene(
     )
     .map_err(failed)?;
     let columns = rerun::Points2D::update_fields()
-        .with_positions(frames.iter().map(|&k| drawing::as_point(world[k].position)))
+        .with_positions(
+            frames
+                .iter()
+                .map(|&k| screen(drawing::as_point(world[k].position))),
+        )
         .columns(ones.clone())
         .map_err(failed)?;
     rec.send_columns("world/sensor", [frame_times.clone()], columns)
@@ -505,7 +540,7 @@ fn log_scene(
         .with_centers(
             frames
                 .iter()
-                .map(|&k| drawing::to_world(&world[k], center(k))),
+                .map(|&k| screen(drawing::to_world(&world[k], center(k)))),
         )
         .with_half_sizes(frames.iter().map(|&k| [radius(k), radius(k)]))
         .columns(ones.clone())
@@ -516,7 +551,10 @@ fn log_scene(
         let last = records.len() - 1;
         let true_world = drawing::world_poses(output, true);
         let truth = records[last].truth.unwrap_or_default();
-        let c = drawing::to_world(&true_world[last], drawing::center(scene, &truth[..n]));
+        let c = screen(drawing::to_world(
+            &true_world[last],
+            drawing::center(scene, &truth[..n]),
+        ));
         let shape = match (scene, output.side) {
             (SceneKind::Cube, Some(side)) => {
                 rerun::Boxes2D::from_centers_and_sizes([c], [[side as f32, side as f32]])
@@ -527,7 +565,7 @@ fn log_scene(
                 let a = drawing::radius(scene, &truth[..n]) as f32;
                 rerun::Boxes2D::from_centers_and_sizes([c], [[2.0 * a, 2.0 * a]])
                     .with_colors([TRUTH])
-                    .with_labels(["true object (bounding box)"])
+                    .with_labels(["true object"])
             }
         };
         rec.log_static("world/object/truth", &shape)
