@@ -2,6 +2,7 @@
 //! (estimate, ±σ and truth) in `states.svg`, the scene in the sensor frame at six instants in
 //! `scene.svg`, measured and predicted currents in `currents.svg`, and for `corner` the wall
 //! states in `walls.svg`. They are for reports and CI artifacts, where no viewer is at hand.
+//! Series longer than 2,000 points are thinned evenly for the figures only.
 
 use super::drawing::{self, Point};
 use crate::error::Error;
@@ -48,6 +49,13 @@ fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
 }
 
 type Panel<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+
+/// Most points per plotted series: longer records are thinned evenly (first and last rows kept).
+const MAX_POINTS: usize = 2000;
+
+fn thinned(records: &[StepRecord]) -> Vec<StepRecord> {
+    drawing::frame_rows(records.len(), MAX_POINTS).into_iter().map(|k| records[k]).collect()
+}
 
 fn time_panel(
     panel: &Panel,
@@ -98,7 +106,7 @@ fn state_figure(output: &RunOutput, states: &[usize], title: &str) -> Result<Str
         root.fill(&WHITE).map_err(failed)?;
         let root = root.titled(title, ("sans-serif", 20)).map_err(failed)?;
         let panels = root.split_evenly((states.len(), 1));
-        let records = &output.records;
+        let records = &thinned(&output.records);
         for (panel, &i) in panels.iter().zip(states) {
             let mut lines = vec![
                 (
@@ -153,7 +161,7 @@ fn current_figure(output: &RunOutput) -> Result<String, Error> {
         let root = root
             .titled("Currents (A): measured and predicted", ("sans-serif", 20))
             .map_err(failed)?;
-        let records = &output.records;
+        let records = &thinned(&output.records);
         for (k, panel) in root.split_evenly((m, 1)).iter().enumerate() {
             let lines = vec![
                 (
@@ -282,17 +290,11 @@ fn scene_figure(output: &RunOutput) -> Result<String, Error> {
                     ESTIMATE.stroke_width(2),
                 ))
                 .map_err(failed)?;
-            chart
-                .draw_series(LineSeries::new(
-                    polyline(&drawing::confidence_ellipse(
-                        c,
-                        r.center_covariance,
-                        2.0,
-                        64,
-                    )),
-                    BAND.stroke_width(1),
-                ))
-                .map_err(failed)?;
+            let ellipse = polyline(&drawing::confidence_ellipse(c, r.center_covariance, 2.0, 64));
+            // An ellipse larger than the panel (the first rows) would only be clipped to its frame.
+            if ellipse.iter().all(|(x, y)| x.abs() <= reach && y.abs() <= reach) {
+                chart.draw_series(LineSeries::new(ellipse, BAND.stroke_width(1))).map_err(failed)?;
+            }
             if scene == SceneKind::Corner {
                 for wall in drawing::walls_in_sensor_frame(r.state[0], r.state[1], r.state[2], 1.5)
                 {
