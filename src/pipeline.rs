@@ -69,23 +69,43 @@ pub fn load_experiment(scenario: &Scenario, data: Option<&Path>) -> Result<Exper
     )
 }
 
-/// Runs one scenario end to end.
+/// Runs one scenario end to end. Both cores work: the recording file is opened while the CSV is
+/// read and the filter runs, and the text outputs are formatted while the recording is encoded.
 pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let started = Instant::now();
     let scenario = Scenario::load(&request.scenario, &request.overrides)?;
-    let experiment = load_experiment(&scenario, request.data.as_deref())?;
-    let output = run(
-        &scenario,
-        &experiment,
-        RunOptions {
-            smooth: request.smooth,
-        },
-    )?;
     let out_dir = request
         .out
         .clone()
         .unwrap_or_else(|| Path::new("out").join(scenario.stem()));
-    let summary = write_outputs(&output, &out_dir, request, started)?;
+    let mut staged = StagedFiles::new();
+    let recording_file = match request.recording {
+        true => Some(staged.temporary_for(&out_dir.join("recording.rrd"))?),
+        false => None,
+    };
+    let (experiment, output, summary) = std::thread::scope(|scope| -> Result<_, Error> {
+        let opening = recording_file
+            .as_deref()
+            .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
+        let experiment = load_experiment(&scenario, request.data.as_deref())?;
+        let output = run(
+            &scenario,
+            &experiment,
+            RunOptions {
+                smooth: request.smooth,
+            },
+        )?;
+        let stream = opening
+            .map(|handle| {
+                handle
+                    .join()
+                    .unwrap_or_else(|_| Err(Error::Recording("the recording thread failed".into())))
+            })
+            .transpose()?;
+        let summary = write_outputs(&output, &out_dir, request, stream, &mut staged, started)?;
+        Ok((experiment, output, summary))
+    })?;
+    staged.commit()?;
     let smoothed_summary = output
         .smoothed
         .as_ref()
@@ -101,34 +121,55 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     })
 }
 
-/// Writes every output of a run into `out_dir`, staged, and commits them together.
+/// The text outputs of a run: `estimates.csv`, `smoothed.csv` and the figures, as (path, text).
+fn text_outputs(
+    output: &RunOutput,
+    out_dir: &Path,
+    request: &RunRequest,
+) -> Result<Vec<(PathBuf, String)>, Error> {
+    let names = output.state_names;
+    let mut files = vec![(
+        out_dir.join("estimates.csv"),
+        estimates_csv(output.scene, names, output.receivers, &output.records),
+    )];
+    if let Some(smoothed) = &output.smoothed {
+        files.push((
+            out_dir.join("smoothed.csv"),
+            estimates_csv(output.scene, names, output.receivers, smoothed),
+        ));
+    }
+    if request.plots {
+        files.extend(
+            plots::figures(output)?
+                .into_iter()
+                .map(|(name, svg)| (out_dir.join(name), svg)),
+        );
+    }
+    Ok(files)
+}
+
+/// Writes every output of a run into `out_dir` as staged files (committed by the caller): the
+/// recording into `stream` (if any) on this thread, the text outputs on another, then
+/// `summary.json` with the run time so far.
 pub fn write_outputs(
     output: &RunOutput,
     out_dir: &Path,
     request: &RunRequest,
+    stream: Option<rerun::RecordingStream>,
+    staged: &mut StagedFiles,
     started: Instant,
 ) -> Result<Summary, Error> {
-    let mut staged = StagedFiles::new();
-    let names = output.state_names;
-    staged.write(
-        &out_dir.join("estimates.csv"),
-        estimates_csv(output.scene, names, output.receivers, &output.records).as_bytes(),
-    )?;
-    if let Some(smoothed) = &output.smoothed {
-        staged.write(
-            &out_dir.join("smoothed.csv"),
-            estimates_csv(output.scene, names, output.receivers, smoothed).as_bytes(),
-        )?;
-    }
-    if request.recording {
-        let target = out_dir.join("recording.rrd");
-        let temporary = staged.temporary_for(&target)?;
-        recording::write_recording(output, &temporary)?;
-    }
-    if request.plots {
-        for (name, svg) in plots::figures(output)? {
-            staged.write(&out_dir.join(name), svg.as_bytes())?;
+    let files = std::thread::scope(|scope| -> Result<_, Error> {
+        let texts = scope.spawn(|| text_outputs(output, out_dir, request));
+        if let Some(stream) = stream {
+            recording::finish_recording(stream, output)?;
         }
+        texts
+            .join()
+            .unwrap_or_else(|_| Err(Error::Recording("the output thread failed".into())))
+    })?;
+    for (path, text) in files {
+        staged.write(&path, text.as_bytes())?;
     }
     let summary = Summary::of(output, &output.records, started.elapsed().as_secs_f64());
     let mut json = summary.to_json();
@@ -140,6 +181,5 @@ pub fn write_outputs(
     }
     let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Recording(e.to_string()))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;
-    staged.commit()?;
     Ok(summary)
 }

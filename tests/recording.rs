@@ -81,7 +81,12 @@ fn every_series_has_one_value_per_row_on_the_time_timeline() {
         }
     }
     assert_eq!(rows(&temporal["/nis/value"]), n);
-    assert_eq!(rows(&temporal["/filter/projections"]), n);
+    // Projection events: one point per row that projected; the χ² bounds are two-point lines.
+    let events = output.records.iter().filter(|r| r.projections > 0).count();
+    assert!(events > 0);
+    assert_eq!(rows(&temporal["/filter/projections"]), events);
+    assert_eq!(rows(&temporal["/nis/lower95"]), 2);
+    assert_eq!(rows(&temporal["/nis/upper95"]), 2);
     for scene in [
         "/sensor/object/estimate",
         "/sensor/object/ellipse_2sigma",

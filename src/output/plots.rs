@@ -54,7 +54,10 @@ type Panel<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 const MAX_POINTS: usize = 2000;
 
 fn thinned(records: &[StepRecord]) -> Vec<StepRecord> {
-    drawing::frame_rows(records.len(), MAX_POINTS).into_iter().map(|k| records[k]).collect()
+    drawing::frame_rows(records.len(), MAX_POINTS)
+        .into_iter()
+        .map(|k| records[k])
+        .collect()
 }
 
 fn time_panel(
@@ -290,10 +293,20 @@ fn scene_figure(output: &RunOutput) -> Result<String, Error> {
                     ESTIMATE.stroke_width(2),
                 ))
                 .map_err(failed)?;
-            let ellipse = polyline(&drawing::confidence_ellipse(c, r.center_covariance, 2.0, 64));
+            let ellipse = polyline(&drawing::confidence_ellipse(
+                c,
+                r.center_covariance,
+                2.0,
+                64,
+            ));
             // An ellipse larger than the panel (the first rows) would only be clipped to its frame.
-            if ellipse.iter().all(|(x, y)| x.abs() <= reach && y.abs() <= reach) {
-                chart.draw_series(LineSeries::new(ellipse, BAND.stroke_width(1))).map_err(failed)?;
+            if ellipse
+                .iter()
+                .all(|(x, y)| x.abs() <= reach && y.abs() <= reach)
+            {
+                chart
+                    .draw_series(LineSeries::new(ellipse, BAND.stroke_width(1)))
+                    .map_err(failed)?;
             }
             if scene == SceneKind::Corner {
                 for wall in drawing::walls_in_sensor_frame(r.state[0], r.state[1], r.state[2], 1.5)

@@ -2,7 +2,8 @@
 //! frame under `sensor/…` (probe, electrodes, estimated object with its 2σ ellipse, truth,
 //! walls), the world (or corner) frame under `world/…`, and whole time series sent with
 //! `send_columns`: `state/<name>/{estimate,upper,lower,truth}`, `currents/i<k>/{measured,predicted}`,
-//! `nis/{value,lower95,upper95}` and `filter/projections`. Styling is logged once, statically,
+//! `nis/value` (one value per row) with its χ² bounds `nis/{lower95,upper95}`, and the projection
+//! events `filter/projections` (a point per row that made any). Styling is logged once, statically,
 //! and a default blueprint lays the views out. Rerun's 2D views draw +y downwards; every 2D
 //! point is logged as (x, −y) so that the views read like the paper's figures, y to the left
 //! (sensor frame) or up (world frame).
@@ -24,7 +25,7 @@ pub const APP_ID: &str = "elocate";
 /// Length of the wall segments drawn from the corner (m).
 const WALL_LENGTH: f64 = 0.35;
 /// Most scene frames drawn per run (the time series keep every row).
-pub const MAX_SCENE_FRAMES: usize = 400;
+pub const MAX_SCENE_FRAMES: usize = 200;
 
 const ESTIMATE: u32 = 0x1f77b4ff;
 const BAND: u32 = 0x9ecae1ff;
@@ -49,9 +50,9 @@ fn failed(e: impl std::fmt::Display) -> Error {
 /// The default layout: the sensor-frame scene large, the world view, the states with their
 /// truth, the currents, and the NIS. The side panels start collapsed so that the views get the
 /// window.
-pub fn blueprint(output: &RunOutput) -> Blueprint {
-    let states: Vec<rerun::blueprint::ContainerLike> = output
-        .state_names
+pub fn blueprint(scene: SceneKind) -> Blueprint {
+    let states: Vec<rerun::blueprint::ContainerLike> = scene
+        .state_names()
         .iter()
         .map(|n| {
             TimeSeriesView::new(*n)
@@ -59,7 +60,7 @@ pub fn blueprint(output: &RunOutput) -> Blueprint {
                 .into()
         })
         .collect();
-    let world = if output.scene == SceneKind::Corner {
+    let world = if scene == SceneKind::Corner {
         "Corner frame (corner at 0, 0)"
     } else {
         "World frame (sensor frame at t = 0)"
@@ -93,17 +94,28 @@ pub fn blueprint(output: &RunOutput) -> Blueprint {
     )
 }
 
-/// Writes the recording of `output` to `path` (the whole file is written before returning).
-pub fn write_recording(output: &RunOutput, path: &Path) -> Result<(), Error> {
-    let rec = rerun::RecordingStreamBuilder::new(APP_ID)
+/// Opens a recording file for a run of `scene`: the stream, its sink thread and the blueprint.
+/// This needs no results, so a run can open it while the filter works.
+pub fn open_recording(path: &Path, scene: SceneKind) -> Result<RecordingStream, Error> {
+    rerun::RecordingStreamBuilder::new(APP_ID)
         .recording_id(format!("elocate-{}", uuid_like()))
         .enabled(true)
-        .with_blueprint(blueprint(output))
+        .with_blueprint(blueprint(scene))
         .save(path)
-        .map_err(failed)?;
+        .map_err(failed)
+}
+
+/// Logs `output` into an open recording and closes it; the file is complete on return.
+pub fn finish_recording(rec: RecordingStream, output: &RunOutput) -> Result<(), Error> {
     log_run(&rec, output)?;
     rec.flush_blocking().map_err(failed)?;
+    drop(rec);
     Ok(())
+}
+
+/// Writes the recording of `output` to `path` (the whole file is written before returning).
+pub fn write_recording(output: &RunOutput, path: &Path) -> Result<(), Error> {
+    finish_recording(open_recording(path, output.scene)?, output)
 }
 
 /// A recording id unique to this run: process id and wall-clock nanoseconds.
@@ -233,15 +245,18 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
         &nis_times,
         nis.iter().map(|v| v.1).collect(),
     )?;
+    // The χ² bounds are constant: a line from the first to the last row.
     let (lower, upper) = drawing::chi_square_95(output.receivers);
+    let ends = [records[0].t, records[records.len() - 1].t];
+    let end_times = TimeColumn::new_duration_secs("time", ends);
     series(
         rec,
         "nis/lower95",
         "χ² 2.5 %",
         TRUTH,
         1.0,
-        &times,
-        vec![lower; records.len()],
+        &end_times,
+        vec![lower; 2],
     )?;
     series(
         rec,
@@ -249,18 +264,29 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
         "χ² 97.5 %",
         TRUTH,
         1.0,
-        &times,
-        vec![upper; records.len()],
+        &end_times,
+        vec![upper; 2],
     )?;
-    series(
-        rec,
+    // Projection events: a point at each row that made any.
+    let events: Vec<(f64, f64)> = records
+        .iter()
+        .filter(|r| r.projections > 0)
+        .map(|r| (r.t, f64::from(r.projections)))
+        .collect();
+    rec.log_static(
         "filter/projections",
-        "projections per row",
-        MEASURED,
-        1.5,
-        &times,
-        records.iter().map(|r| f64::from(r.projections)).collect(),
-    )?;
+        &rerun::SeriesPoints::new()
+            .with_names(["projections at a row"])
+            .with_colors([MEASURED])
+            .with_marker_sizes([3.0]),
+    )
+    .map_err(failed)?;
+    let event_times = TimeColumn::new_duration_secs("time", events.iter().map(|e| e.0));
+    let columns = rerun::Scalars::new(events.iter().map(|e| e.1))
+        .columns_of_unit_batches()
+        .map_err(failed)?;
+    rec.send_columns("filter/projections", [event_times], columns)
+        .map_err(failed)?;
     for r in records.iter().filter(|r| r.projections > 0) {
         rec.set_duration_secs("time", r.t);
         rec.log(
