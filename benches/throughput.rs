@@ -49,7 +49,7 @@ fn bench_step<const N: usize, S: System<N, 3, Control = Control>>(
     s: &Scenario,
 ) {
     let ukf = filter::<N>(s);
-    let truth = SVector::<f64, N>::from_iterator(s.truth.clone().expect("truth").into_iter());
+    let truth = SVector::<f64, N>::from_iterator(s.truth.clone().expect("truth"));
     let z = system.observe(&truth).expect("currents");
     let q = SVector::<f64, N>::from_iterator(s.filter.process_sd.iter().copied());
     let control = Control {

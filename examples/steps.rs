@@ -21,7 +21,7 @@ fn run<const N: usize, S: System<N, 3, Control = Control>>(
         f.measurement_sd.iter().map(|v| v * v),
     ));
     let ukf = Ukf::<N, 3>::new(x0, p0, SigmaWeights::new(N, f.alpha, f.beta, f.kappa), rm);
-    let truth = SVector::<f64, N>::from_iterator(s.truth.clone().unwrap().into_iter());
+    let truth = SVector::<f64, N>::from_iterator(s.truth.clone().unwrap());
     let z = sys.observe(&truth).unwrap();
     let q = SVector::<f64, N>::from_iterator(f.process_sd.iter().copied());
     let mut acc = 0.0;

@@ -172,7 +172,7 @@ pub fn parse_tolerances(args: &[String]) -> Result<BTreeMap<String, f64>, InputE
             };
             let (name, value) = arg.split_once('=').ok_or_else(bad)?;
             let value: f64 = value.trim().parse().map_err(|_| bad())?;
-            if !(value >= 0.0) {
+            if value.is_nan() || value < 0.0 {
                 return Err(bad());
             }
             Ok((name.trim().to_string(), value))

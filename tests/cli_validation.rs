@@ -522,14 +522,14 @@ fn empty_and_nan_currents_are_missing_measurements_and_extra_columns_are_named_o
     let original = std::fs::read_to_string(repo("fixtures/sphere.csv")).unwrap();
     let mut lines: Vec<String> = original.lines().map(|l| format!("{l},x")).collect();
     lines[0] = lines[0].replace(",x", ",comment");
-    for k in 200..260 {
-        let mut fields: Vec<String> = lines[k].split(',').map(str::to_string).collect();
+    for (k, line) in lines.iter_mut().enumerate().take(260).skip(200) {
+        let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
         fields[4] = if k % 2 == 0 {
             String::new()
         } else {
             "NaN".into()
         };
-        lines[k] = fields.join(",");
+        *line = fields.join(",");
     }
     let csv = dir.path().join("gappy.csv");
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
@@ -627,4 +627,14 @@ fn usage_errors_exit_2_and_help_exits_0() {
         .unwrap();
     assert_eq!(missing.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("does-not-exist.toml: cannot read"));
+}
+
+#[test]
+fn a_numerical_failure_exits_1_naming_the_row_and_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let (code, stderr) = run(dir.path(), &path, &["--set", "filter.initial_sd.d=1e200"]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("numerical failure at row 1 (t = 0 s): the predicted covariance is not finite"), "{stderr}");
+    assert!(!dir.path().join("out/estimates.csv").exists());
 }

@@ -16,6 +16,9 @@ pub enum FilterError {
     /// A number became NaN or infinite.
     #[error("the {0} is not finite")]
     NonFinite(&'static str),
+    /// A covariance held NaN or infinite entries.
+    #[error("the {0} covariance is not finite")]
+    CovarianceNotFinite(&'static str),
     /// h could not be evaluated at a sigma point.
     #[error("the measurement model cannot be evaluated at a sigma point")]
     MeasurementUndefined,
@@ -144,7 +147,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     /// growing diagonal jitter (10⁻¹² to 10⁻¹ of its mean variance); the repaired P replaces it.
     fn factor(&mut self, which: &'static str) -> Result<SMatrix<f64, N, N>, FilterError> {
         if !all_finite(&self.p) {
-            return Err(FilterError::NonFinite(which));
+            return Err(FilterError::CovarianceNotFinite(which));
         }
         if let Some(cholesky) = self.p.cholesky() {
             return Ok(cholesky.l());

@@ -33,7 +33,7 @@ pub fn solve_spd<const M: usize>(
         for k in 0..j {
             pivot -= a[(j, k)] * a[(j, k)];
         }
-        if !(pivot > 0.0) {
+        if pivot.is_nan() || pivot <= 0.0 {
             return None;
         }
         let l_jj = pivot.sqrt();

@@ -87,8 +87,8 @@ pub fn estimates_csv(
             None => csv.empty_cell(),
         }
         if let Some(truth) = &r.truth {
-            for i in 0..n {
-                csv.cell(state_error(scene, i, r.state[i], truth[i]), false);
+            for (i, (estimate, true_value)) in r.state[..n].iter().zip(&truth[..n]).enumerate() {
+                csv.cell(state_error(scene, i, *estimate, *true_value), false);
             }
             csv.cell(position_error(scene, &r.state[..n], &truth[..n]), false);
         }

@@ -50,6 +50,9 @@ fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
 
 type Panel<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
+/// One plotted line: its legend name, colour and (t, value) points.
+type Line<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
 /// Most points per plotted series: longer records are thinned evenly (first and last rows kept).
 const MAX_POINTS: usize = 2000;
 
@@ -64,7 +67,7 @@ fn time_panel(
     panel: &Panel,
     title: &str,
     records: &[StepRecord],
-    lines: &[(&str, RGBColor, Vec<(f64, f64)>)],
+    lines: &[Line],
 ) -> Result<(), Error> {
     let t = range(records.iter().map(|r| r.t));
     let y = range(lines.iter().flat_map(|(_, _, l)| l.iter().map(|p| p.1)));

@@ -141,7 +141,7 @@ impl Scenario {
 /// The equivalent sphere radius of a cube of side `side`, where it is known.
 pub fn cube_equivalent_radius(side: f64, conductivity: ObjectConductivity) -> Option<f64> {
     match conductivity {
-        ObjectConductivity::Finite(g) if g == 0.0 => Some(CUBE_EQUIVALENT_INSULATING * side),
+        ObjectConductivity::Finite(0.0) => Some(CUBE_EQUIVALENT_INSULATING * side),
         ObjectConductivity::Perfect => Some(CUBE_EQUIVALENT_CONDUCTING * side),
         ObjectConductivity::Finite(_) => None,
     }
