@@ -635,6 +635,11 @@ fn a_numerical_failure_exits_1_naming_the_row_and_time() {
     let path = scenario(dir.path(), &[]);
     let (code, stderr) = run(dir.path(), &path, &["--set", "filter.initial_sd.d=1e200"]);
     assert_eq!(code, 1, "{stderr}");
-    assert!(stderr.contains("numerical failure at row 1 (t = 0 s): the predicted covariance is not finite"), "{stderr}");
+    assert!(
+        stderr.contains(
+            "numerical failure at row 1 (t = 0 s): the predicted covariance is not finite"
+        ),
+        "{stderr}"
+    );
     assert!(!dir.path().join("out/estimates.csv").exists());
 }

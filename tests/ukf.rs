@@ -178,3 +178,36 @@ fn an_indefinite_covariance_is_repaired_or_reported() {
         "{error}"
     );
 }
+
+#[test]
+fn with_a_negative_centre_weight_the_mean_keeps_its_sigma_points_inside() {
+    // α = 1e-3: Wm0 ≈ −1e6. A measurement pulling x below the domain x ≥ 1 would leave the
+    // projected mean on the boundary with half of its sigma points outside.
+    let weights = SigmaWeights::new(1, 1e-3, 2.0, 0.0);
+    assert!(weights.wm0 < 0.0);
+    let mut ukf = Ukf::<1, 1>::new(
+        SVector::<f64, 1>::new(1.05),
+        SMatrix::<f64, 1, 1>::new(0.01),
+        weights,
+        SMatrix::<f64, 1, 1>::new(1e-4),
+    );
+    ukf.update(&Bounded, &SVector::<f64, 1>::new(-1.0)).unwrap();
+    let spread = weights.gamma * ukf.p[(0, 0)].sqrt();
+    assert!(
+        ukf.x[0] - spread >= 1.0 - 1e-12,
+        "x = {}, spread = {spread}",
+        ukf.x[0]
+    );
+    assert!(ukf.projections >= 1);
+    // With α = 1 (non-negative weights) the posterior mean is only projected onto the boundary.
+    let mut plain = Ukf::<1, 1>::new(
+        SVector::<f64, 1>::new(1.05),
+        SMatrix::<f64, 1, 1>::new(0.01),
+        SigmaWeights::new(1, 1.0, 2.0, 0.0),
+        SMatrix::<f64, 1, 1>::new(1e-4),
+    );
+    plain
+        .update(&Bounded, &SVector::<f64, 1>::new(-1.0))
+        .unwrap();
+    assert_eq!(plain.x[0], 1.0);
+}

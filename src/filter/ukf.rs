@@ -213,6 +213,44 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         Ok((sigma, z0, zp, zm))
     }
 
+    /// With a negative centre weight (small α), the unscented transform is not a convex
+    /// combination: per-point projection of a sigma set that straddles the domain boundary breaks
+    /// its symmetry, and the weights (about −1/α² for the centre) amplify that without bound.
+    /// There the mean is moved inside, by the largest displacement the projection would give a
+    /// sigma point, until none of its sigma points needs projecting (each move counted as a
+    /// projection). With non-negative weights nothing changes.
+    fn keep_sigma_points_inside<S: System<N, M>>(&mut self, system: &S) {
+        if self.weights.wm0 >= 0.0 {
+            return;
+        }
+        let Some(cholesky) = self.p.cholesky() else {
+            return;
+        };
+        let offsets = cholesky.l() * self.weights.gamma;
+        for _ in 0..8 {
+            let mut shift = SVector::<f64, N>::zeros();
+            for i in 0..N {
+                for sign in [1.0, -1.0] {
+                    let point = self.x + offsets.column(i) * sign;
+                    let mut projected = point;
+                    if system.project(&mut projected) {
+                        for (s, d) in shift.iter_mut().zip((projected - point).iter()) {
+                            if d.abs() > s.abs() {
+                                *s = *d;
+                            }
+                        }
+                    }
+                }
+            }
+            if shift.iter().all(|s| *s == 0.0) {
+                return;
+            }
+            self.x += shift;
+            system.project(&mut self.x);
+            self.projections += 1;
+        }
+    }
+
     /// ẑ and S at the current (predicted) estimate, without a measurement: a missing row.
     pub fn predict_measurement<S: System<N, M>>(
         &mut self,
@@ -266,6 +304,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         }
         self.x = x;
         self.p = p;
+        self.keep_sigma_points_inside(system);
         Ok(Innovation {
             predicted: zhat,
             covariance: s,
@@ -308,6 +347,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         let cross = sigma.offsets * (dp - dm).transpose() * w.wi;
         self.x = x_pred;
         self.p = p_pred;
+        self.keep_sigma_points_inside(system);
         Ok(Prediction {
             x: x_pred,
             p: p_pred,

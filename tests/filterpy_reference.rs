@@ -1,0 +1,42 @@
+//! The UKF against an independent implementation: filterpy's UKF of the same model at α = 1e-3
+//! on the sphere fixture (fixtures/reference/filterpy-sphere-alpha1e-3.csv, provenance in that
+//! folder's README). Every row's estimate and standard deviation must agree to 1 % of the
+//! standard deviation; measured: 3e-4 of it.
+
+mod common;
+
+use common::repo;
+use elocate::pipeline::load_experiment;
+use elocate::run::{RunOptions, run};
+use elocate::scenario::Scenario;
+
+#[test]
+fn estimates_and_standard_deviations_match_filterpy_at_every_row() {
+    let scenario = Scenario::load(
+        &repo("scenarios/sphere.toml"),
+        &["filter.alpha=1e-3".to_string()],
+    )
+    .unwrap();
+    let experiment = load_experiment(&scenario, None).unwrap();
+    let output = run(&scenario, &experiment, RunOptions::default()).unwrap();
+    assert_eq!(output.projections, 0, "the reference has no projections");
+    let text =
+        std::fs::read_to_string(repo("fixtures/reference/filterpy-sphere-alpha1e-3.csv")).unwrap();
+    let reference: Vec<Vec<f64>> = text
+        .lines()
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(reference.len(), output.records.len());
+    let mut worst: f64 = 0.0;
+    for (r, row) in output.records.iter().zip(&reference) {
+        assert_eq!(r.t, row[0]);
+        for i in 0..3 {
+            let difference = elocate::run::state_error(output.scene, i, r.state[i], row[1 + i]);
+            worst = worst
+                .max(difference.abs() / r.sd[i])
+                .max((r.sd[i] - row[4 + i]).abs() / r.sd[i]);
+        }
+    }
+    eprintln!("worst disagreement with filterpy: {worst:.2e} of the standard deviation");
+    assert!(worst < 0.01, "{worst}");
+}
