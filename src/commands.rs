@@ -124,7 +124,6 @@ fn run(args: RunArgs) -> Result<i32, Error> {
         requests.iter().map(execute_run).collect()
     };
     let mut worst = 0;
-    let mut first_error = None;
     for result in results {
         match result {
             Ok(r) => report(&r),
@@ -132,7 +131,6 @@ fn run(args: RunArgs) -> Result<i32, Error> {
             Err(e) => {
                 eprintln!("error: {e}");
                 worst = worst.max(e.exit_code());
-                first_error.get_or_insert(e);
             }
         }
     }

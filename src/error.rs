@@ -107,9 +107,9 @@ pub enum Error {
         /// The cause.
         source: std::io::Error,
     },
-    /// The recording could not be made (exit 1).
-    #[error("recording: {0}")]
-    Recording(String),
+    /// An output (recording, figure, summary) could not be made (exit 1).
+    #[error("{0}")]
+    Output(String),
 }
 
 impl Error {

@@ -97,9 +97,11 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         )?;
         let stream = opening
             .map(|handle| {
-                handle
-                    .join()
-                    .unwrap_or_else(|_| Err(Error::Recording("the recording thread failed".into())))
+                handle.join().unwrap_or_else(|_| {
+                    Err(Error::Output(
+                        "recording: the recording thread failed".into(),
+                    ))
+                })
             })
             .transpose()?;
         let summary = write_outputs(&output, &out_dir, request, stream, &mut staged, started)?;
@@ -166,7 +168,7 @@ pub fn write_outputs(
         }
         texts
             .join()
-            .unwrap_or_else(|_| Err(Error::Recording("the output thread failed".into())))
+            .unwrap_or_else(|_| Err(Error::Output("the output thread failed".into())))
     })?;
     for (path, text) in files {
         staged.write(&path, text.as_bytes())?;
@@ -179,7 +181,8 @@ pub fn write_outputs(
             Summary::of(output, smoothed, summary.runtime_s).to_json(),
         );
     }
-    let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Recording(e.to_string()))?;
+    let text = serde_json::to_string_pretty(&json)
+        .map_err(|e| Error::Output(format!("summary.json: {e}")))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;
     Ok(summary)
 }

@@ -17,7 +17,7 @@ const TRUTH: RGBColor = RGBColor(214, 39, 40);
 const GREY: RGBColor = RGBColor(110, 110, 110);
 
 fn failed(e: impl std::fmt::Display) -> Error {
-    Error::Recording(format!("figure: {e}"))
+    Error::Output(format!("figure: {e}"))
 }
 
 /// The figures of a run as (file name, SVG text).

@@ -44,7 +44,7 @@ fn screen_all(points: Vec<Point>) -> Vec<Point> {
 }
 
 fn failed(e: impl std::fmt::Display) -> Error {
-    Error::Recording(e.to_string())
+    Error::Output(format!("recording: {e}"))
 }
 
 /// The default layout: the sensor-frame scene large, the world view, the states with their

@@ -6,7 +6,7 @@ mod source;
 
 pub use source::ScenarioSource;
 
-use crate::error::{InputError, Location};
+use crate::error::InputError;
 use crate::model::{Corner, Electrode, ObjectConductivity, Probe, Sphere};
 use crate::scene::SceneKind;
 use file::{MeasurementSdFile, ScenarioFile, StateTable};
@@ -530,9 +530,4 @@ impl Validator<'_> {
             segments,
         })
     }
-}
-
-/// Where a scenario error points, for callers that build their own (e.g. a `data` path).
-pub fn location_of(scenario: &Scenario) -> Location {
-    Location::WholeFile(scenario.path.clone())
 }

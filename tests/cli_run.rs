@@ -1,0 +1,190 @@
+//! `elocate run` end to end: the exact columns of estimates.csv and keys of summary.json (an
+//! interface scripts read), several scenarios in parallel into their own folders, `--smooth`,
+//! and the default output folder.
+
+mod common;
+
+use assert_cmd::Command;
+use common::repo;
+
+fn elocate() -> Command {
+    Command::cargo_bin("elocate").unwrap()
+}
+
+#[test]
+fn estimates_and_summary_have_exactly_the_specified_names() {
+    let dir = tempfile::tempdir().unwrap();
+    elocate()
+        .arg("run")
+        .arg(repo("scenarios/corner.toml"))
+        .arg("--out")
+        .arg(dir.path())
+        .arg("--no-recording")
+        .assert()
+        .success();
+    let estimates = std::fs::read_to_string(dir.path().join("estimates.csv")).unwrap();
+    let header = estimates.lines().next().unwrap();
+    assert_eq!(
+        header,
+        "t,dx,dy,theta_c,d,theta,a,sd_dx,sd_dy,sd_theta_c,sd_d,sd_theta,sd_a,pred_i1,pred_i2,pred_i3,nis,\
+         err_dx,err_dy,err_theta_c,err_d,err_theta,err_a,position_error"
+    );
+    assert_eq!(estimates.lines().count(), 2502);
+    assert!(!estimates.to_lowercase().contains("nan") && !estimates.contains("inf"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    let mut keys: Vec<&str> = summary
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "final",
+            "final_error",
+            "final_sd",
+            "nis_mean",
+            "position_error_final",
+            "position_error_mean",
+            "projections",
+            "rmse",
+            "runtime_s",
+            "scene",
+            "steps",
+            "steps_per_second"
+        ]
+    );
+    assert_eq!(summary["scene"], "corner");
+    assert_eq!(summary["steps"], 2501);
+    for table in ["final", "final_sd", "final_error", "rmse"] {
+        let mut states: Vec<&str> = summary[table]
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        states.sort_unstable();
+        assert_eq!(
+            states,
+            ["a", "d", "dx", "dy", "theta", "theta_c"],
+            "{table}"
+        );
+    }
+    assert!(summary["position_error_final"].as_f64().unwrap() < 1e-3);
+}
+
+#[test]
+fn a_cube_reports_a_over_side_and_a_csv_without_truth_has_no_error_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo("fixtures/cube.csv")).unwrap();
+    let stripped: String = text
+        .lines()
+        .map(|l| l.split(',').take(6).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    let csv = dir.path().join("no-truth.csv");
+    std::fs::write(&csv, stripped).unwrap();
+    elocate()
+        .arg("run")
+        .arg(repo("scenarios/cube.toml"))
+        .arg("--data")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .arg("--no-recording")
+        .assert()
+        .success();
+    let header = std::fs::read_to_string(dir.path().join("o/estimates.csv"))
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
+    assert_eq!(
+        header,
+        "t,d,theta,a,sd_d,sd_theta,sd_a,pred_i1,pred_i2,pred_i3,nis"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("o/summary.json")).unwrap())
+            .unwrap();
+    let ratio = summary["a_over_side"].as_f64().unwrap();
+    assert!((0.62..0.66).contains(&ratio), "{ratio}");
+    assert!(summary.get("rmse").is_none());
+}
+
+#[test]
+fn several_scenarios_run_in_parallel_into_their_own_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let broken = dir.path().join("broken.toml");
+    std::fs::write(&broken, "scene = \"sphere\"\n").unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(repo("scenarios/sphere.toml"))
+        .arg(repo("scenarios/cube.toml"))
+        .arg(&broken)
+        .arg("--out")
+        .arg(dir.path())
+        .args(["--no-recording", "--jobs", "2"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        output.status.code(),
+        Some(2),
+        "the broken scenario decides the exit code"
+    );
+    assert!(String::from_utf8_lossy(&output.stderr).contains("broken.toml"));
+    for stem in ["sphere", "cube"] {
+        assert!(
+            dir.path().join(stem).join("estimates.csv").exists(),
+            "{stem}"
+        );
+        assert!(dir.path().join(stem).join("summary.json").exists());
+    }
+    assert!(!dir.path().join("broken").exists());
+}
+
+#[test]
+fn smooth_writes_smoothed_estimates_and_their_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    elocate()
+        .arg("run")
+        .arg(repo("scenarios/sphere.toml"))
+        .arg("--out")
+        .arg(dir.path())
+        .args(["--smooth", "--no-recording"])
+        .assert()
+        .success();
+    let smoothed = std::fs::read_to_string(dir.path().join("smoothed.csv")).unwrap();
+    let estimates = std::fs::read_to_string(dir.path().join("estimates.csv")).unwrap();
+    assert_eq!(smoothed.lines().next(), estimates.lines().next());
+    assert_eq!(smoothed.lines().count(), estimates.lines().count());
+    // The last row is the same (nothing after it to smooth with); the first is not.
+    assert_eq!(smoothed.lines().last(), estimates.lines().last());
+    assert_ne!(smoothed.lines().nth(1), estimates.lines().nth(1));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    let filtered = summary["position_error_mean"].as_f64().unwrap();
+    let smoothed_mean = summary["smoothed"]["position_error_mean"].as_f64().unwrap();
+    assert!(
+        smoothed_mean < 0.5 * filtered,
+        "{smoothed_mean} vs {filtered}"
+    );
+}
+
+#[test]
+fn the_default_output_folder_is_out_slash_stem() {
+    let dir = tempfile::tempdir().unwrap();
+    elocate()
+        .current_dir(dir.path())
+        .arg("run")
+        .arg(repo("scenarios/sphere.toml"))
+        .assert()
+        .success();
+    for file in ["estimates.csv", "summary.json", "recording.rrd"] {
+        assert!(dir.path().join("out/sphere").join(file).exists(), "{file}");
+    }
+}
