@@ -21,13 +21,8 @@ fn scenario(name: &str, overrides: &[&str]) -> Scenario {
 }
 
 fn model(s: &Scenario) -> MeasurementModel<3> {
-    MeasurementModel::new(
-        s.probe::<3>().expect("3 receivers"),
-        s.medium_conductivity,
-        s.voltage,
-        s.object_conductivity,
-        s.multipole_order,
-    )
+    s.measurement_model::<3>()
+        .expect("a probe with 3 receivers")
 }
 
 fn filter<const N: usize>(s: &Scenario) -> Ukf<N, 3> {

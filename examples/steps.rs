@@ -3,7 +3,6 @@
 //! instruction counts are repeatable. Usage: `cargo run --release --example steps -- s1|s8|c8`.
 
 use elocate::filter::{SigmaWeights, System, Ukf};
-use elocate::model::MeasurementModel;
 use elocate::scenario::Scenario;
 use elocate::scene::{Control, CornerSystem, SphereSystem};
 use nalgebra::{SMatrix, SVector};
@@ -52,15 +51,7 @@ fn main() {
         )
         .unwrap()
     };
-    let m = |s: &Scenario| {
-        MeasurementModel::new(
-            s.probe::<3>().unwrap(),
-            s.medium_conductivity,
-            s.voltage,
-            s.object_conductivity,
-            s.multipole_order,
-        )
-    };
+    let m = |s: &Scenario| s.measurement_model::<3>().unwrap();
     let r = match which.as_str() {
         "s1" => {
             let s = load("sphere.toml", &[]);

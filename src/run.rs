@@ -5,7 +5,7 @@
 use crate::error::{Error, InputError, Location};
 use crate::experiment::Experiment;
 use crate::filter::{SigmaWeights, SmootherStep, System, Ukf, rts_smooth};
-use crate::model::{MeasurementModel, wrap_angle};
+use crate::model::wrap_angle;
 use crate::scenario::{MAX_RECEIVERS, Scenario};
 use crate::scene::{Control, CornerSystem, SceneKind, SphereSystem};
 use nalgebra::{SMatrix, SVector};
@@ -106,19 +106,7 @@ fn run_with<const M: usize>(
     experiment: &Experiment,
     options: RunOptions,
 ) -> Result<RunOutput, Error> {
-    let probe = scenario.probe::<M>().ok_or_else(|| {
-        InputError::at(
-            Location::WholeFile(scenario.path.clone()),
-            "electrode count mismatch",
-        )
-    })?;
-    let model = MeasurementModel::new(
-        probe,
-        scenario.medium_conductivity,
-        scenario.voltage,
-        scenario.object_conductivity,
-        scenario.multipole_order,
-    );
+    let model = scenario.measurement_model::<M>()?;
     match scenario.scene {
         SceneKind::Sphere | SceneKind::Cube => {
             filter_record::<3, M, _>(&SphereSystem::new(model), scenario, experiment, options)

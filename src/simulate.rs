@@ -5,7 +5,7 @@
 
 use crate::error::{InputError, Location};
 use crate::experiment::Experiment;
-use crate::model::{Corner, MeasurementModel, Pose, Sphere, unicycle_step, wrap_angle};
+use crate::model::{Corner, Pose, Sphere, unicycle_step, wrap_angle};
 use crate::scenario::{Scenario, SimulateSettings};
 use crate::scene::SceneKind;
 use nalgebra::Vector2;
@@ -48,19 +48,7 @@ fn simulate_with<const M: usize>(
     truth: &[f64],
     seed: u64,
 ) -> Result<Experiment, InputError> {
-    let probe = scenario.probe::<M>().ok_or_else(|| {
-        InputError::at(
-            Location::WholeFile(scenario.path.clone()),
-            "electrode count mismatch",
-        )
-    })?;
-    let model = MeasurementModel::new(
-        probe,
-        scenario.medium_conductivity,
-        scenario.voltage,
-        scenario.object_conductivity,
-        scenario.multipole_order,
-    );
+    let model = scenario.measurement_model::<M>()?;
     let total: f64 = settings.segments.iter().map(|s| s.duration).sum();
     let last_row = (total / settings.dt).round() as usize;
     let rows = last_row + 1;

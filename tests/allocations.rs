@@ -38,13 +38,8 @@ fn scenario(name: &str, overrides: &[&str]) -> Scenario {
 }
 
 fn model(s: &Scenario) -> MeasurementModel<3> {
-    MeasurementModel::new(
-        s.probe::<3>().unwrap(),
-        s.medium_conductivity,
-        s.voltage,
-        s.object_conductivity,
-        s.multipole_order,
-    )
+    s.measurement_model::<3>()
+        .expect("a probe with 3 receivers")
 }
 
 fn allocations_in_steps<const N: usize, S: System<N, 3, Control = Control>>(

@@ -251,16 +251,36 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         }
     }
 
+    /// The unscented measurement prediction at the current estimate: the sigma points, ẑ,
+    /// S = Σ Wc (Z − ẑ)(Z − ẑ)ᵀ + Rm and the deviations Z_{±i} − ẑ.
+    #[allow(clippy::type_complexity)]
+    fn measurement_prediction<S: System<N, M>>(
+        &mut self,
+        system: &S,
+    ) -> Result<
+        (
+            SigmaPoints<N>,
+            SVector<f64, M>,
+            SMatrix<f64, M, M>,
+            SMatrix<f64, M, N>,
+            SMatrix<f64, M, N>,
+        ),
+        FilterError,
+    > {
+        let (sigma, z0, zp, zm) = self.observe_sigma(system, "predicted")?;
+        let w = self.weights;
+        let zhat = mean_about_center(&w, &z0, &zp, &zm, |_| false);
+        let (d0, dp, dm) = deviations(&zhat, &z0, &zp, &zm, |_| false);
+        let s = weighted_covariance(&w, &d0, &dp, &dm) + self.rm;
+        Ok((sigma, zhat, s, dp, dm))
+    }
+
     /// ẑ and S at the current (predicted) estimate, without a measurement: a missing row.
     pub fn predict_measurement<S: System<N, M>>(
         &mut self,
         system: &S,
     ) -> Result<Innovation<M>, FilterError> {
-        let (_, z0, zp, zm) = self.observe_sigma(system, "predicted")?;
-        let w = self.weights;
-        let zhat = mean_about_center(&w, &z0, &zp, &zm, |_| false);
-        let (d0, dp, dm) = deviations(&zhat, &z0, &zp, &zm, |_| false);
-        let s = weighted_covariance(&w, &d0, &dp, &dm) + self.rm;
+        let (_, zhat, s, _, _) = self.measurement_prediction(system)?;
         Ok(Innovation {
             predicted: zhat,
             covariance: s,
@@ -275,11 +295,8 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         system: &S,
         z: &SVector<f64, M>,
     ) -> Result<Innovation<M>, FilterError> {
-        let (sigma, z0, zp, zm) = self.observe_sigma(system, "predicted")?;
+        let (sigma, zhat, s, dp, dm) = self.measurement_prediction(system)?;
         let w = self.weights;
-        let zhat = mean_about_center(&w, &z0, &zp, &zm, |_| false);
-        let (d0, dp, dm) = deviations(&zhat, &z0, &zp, &zm, |_| false);
-        let s = weighted_covariance(&w, &d0, &dp, &dm) + self.rm;
         // C = Σ Wc (χ_i − x̄)(Z_i − ẑ)ᵀ; χ_{±i} − x̄ = ±γL_i and the centre term vanishes.
         let c = sigma.offsets * (dp - dm).transpose() * w.wi;
         let cholesky = s

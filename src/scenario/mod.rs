@@ -6,8 +6,8 @@ mod source;
 
 pub use source::ScenarioSource;
 
-use crate::error::InputError;
-use crate::model::{Corner, Electrode, ObjectConductivity, Probe, Sphere};
+use crate::error::{InputError, Location};
+use crate::model::{Corner, Electrode, MeasurementModel, ObjectConductivity, Probe, Sphere};
 use crate::scene::SceneKind;
 use file::{MeasurementSdFile, ScenarioFile, StateTable};
 use serde::Deserialize;
@@ -135,6 +135,24 @@ impl Scenario {
     /// The probe, for a receiver count fixed at compile time.
     pub fn probe<const M: usize>(&self) -> Option<Probe<M>> {
         Probe::from_slice(&self.electrodes)
+    }
+
+    /// The measurement model of SPEC §2 for this scenario's probe, medium, object and order;
+    /// an error if the probe does not have M receivers.
+    pub fn measurement_model<const M: usize>(&self) -> Result<MeasurementModel<M>, InputError> {
+        let probe = self.probe::<M>().ok_or_else(|| {
+            InputError::at(
+                Location::WholeFile(self.path.clone()),
+                format!("the probe has {} receivers, not {M}", self.receivers()),
+            )
+        })?;
+        Ok(MeasurementModel::new(
+            probe,
+            self.medium_conductivity,
+            self.voltage,
+            self.object_conductivity,
+            self.multipole_order,
+        ))
     }
 }
 
