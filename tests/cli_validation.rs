@@ -643,3 +643,28 @@ fn a_numerical_failure_exits_1_naming_the_row_and_time() {
     );
     assert!(!dir.path().join("out/estimates.csv").exists());
 }
+
+#[test]
+fn a_simulation_too_long_to_write_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(
+        dir.path(),
+        &[(
+            "measurement_sd = 2e-7",
+            "measurement_sd = 2e-7\n[truth]\ninitial = { d = 0.257, theta = 0.294, a = 0.0305 }\n[simulate]\ndt = 1e-9\nsegments = [ { duration = 10.0, v = 0.04, omega = 0.0 } ]",
+        )],
+    );
+    let output = elocate()
+        .arg("simulate")
+        .arg(&path)
+        .arg("--out")
+        .arg(dir.path().join("x.csv"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr.contains("scenario.toml:22:") && stderr.contains("would give 10000000001 rows"),
+        "{stderr}"
+    );
+}

@@ -18,6 +18,9 @@ use toml::Spanned;
 /// Most receivers a probe may have (the filter is compiled for 1..=MAX_RECEIVERS).
 pub const MAX_RECEIVERS: usize = crate::model::kernel::MAX_ELECTRODES - 1;
 
+/// Most rows `elocate simulate` writes (10⁷ rows is about 2 GB of CSV).
+pub const MAX_SIMULATED_ROWS: usize = 10_000_000;
+
 /// Dipole-equivalent sphere radius of an insulating cube, per unit side: a = 0.6389 L, from the
 /// polarizability −1.6384 L³ (Helsing & Perfekt 2013).
 pub const CUBE_EQUIVALENT_INSULATING: f64 = 0.6389;
@@ -540,6 +543,14 @@ impl Validator<'_> {
                 v: self.finite(&seg.v, &format!("simulate.segments[{i}].v"))?,
                 omega: self.finite(&seg.omega, &format!("simulate.segments[{i}].omega"))?,
             });
+        }
+        let total: f64 = segments.iter().map(|s| s.duration).sum();
+        let rows = (total / dt).round() + 1.0;
+        if rows > MAX_SIMULATED_ROWS as f64 {
+            return Err(self.err(
+                s.dt.span(),
+                format!("simulate.dt = {dt} over {total} s would give {rows:.0} rows; at most {MAX_SIMULATED_ROWS}"),
+            ));
         }
         Ok(SimulateSettings {
             dt,
