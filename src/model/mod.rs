@@ -14,6 +14,13 @@ pub use measurement::{MAX_MULTIPOLE_ORDER, MeasurementModel, currents_from_resis
 pub use motion::{Pose, unicycle_step};
 
 /// Wraps an angle to (−π, π]: `a − 2π ⌈(a − π) / 2π⌉`.
+///
+/// ```
+/// use elocate::model::wrap_angle;
+/// use std::f64::consts::PI;
+/// assert_eq!(wrap_angle(-PI), PI);
+/// assert!((wrap_angle(1.5 * PI) + 0.5 * PI).abs() < 1e-15);
+/// ```
 pub fn wrap_angle(angle: f64) -> f64 {
     use std::f64::consts::PI;
     let wrapped = angle - 2.0 * PI * ((angle - PI) / (2.0 * PI)).ceil();
