@@ -123,7 +123,11 @@ pub fn parse_experiment(
     let mut names = Vec::with_capacity(headers.len());
     let mut ignored = Vec::new();
     for (column, raw) in headers.iter().enumerate() {
-        let name = String::from_utf8_lossy(raw).trim().to_string();
+        // A spreadsheet export may start with a UTF-8 byte-order mark.
+        let name = String::from_utf8_lossy(raw)
+            .trim_start_matches('\u{feff}')
+            .trim()
+            .to_string();
         if names.contains(&name) {
             return Err(InputError::at(
                 header_location(path, column + 1),

@@ -668,3 +668,28 @@ fn a_simulation_too_long_to_write_is_an_error() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_byte_order_mark_and_crlf_line_ends_are_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let original = std::fs::read_to_string(repo("fixtures/sphere.csv")).unwrap();
+    let csv = dir.path().join("excel.csv");
+    std::fs::write(&csv, format!("\u{feff}{}", original.replace('\n', "\r\n"))).unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--data")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .arg("--no-recording")
+        .output()
+        .unwrap();
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
