@@ -581,21 +581,26 @@ fn log_scene(
             &true_world[last],
             drawing::center(scene, &truth[..n]),
         ));
-        let shape = match (scene, output.side) {
-            (SceneKind::Cube, Some(side)) => {
-                rerun::Boxes2D::from_centers_and_sizes([c], [[side as f32, side as f32]])
+        // The cube as an axis-aligned square (its faces are aligned with the world axes), a
+        // sphere as its circle.
+        match (scene, output.side) {
+            (SceneKind::Cube, Some(side)) => rec.log_static(
+                "world/object/truth",
+                &rerun::Boxes2D::from_centers_and_sizes([c], [[side as f32, side as f32]])
                     .with_colors([TRUTH])
-                    .with_labels(["true cube"])
-            }
+                    .with_labels(["true cube"]),
+            ),
             _ => {
                 let a = drawing::radius(scene, &truth[..n]) as f32;
-                rerun::Boxes2D::from_centers_and_sizes([c], [[2.0 * a, 2.0 * a]])
-                    .with_colors([TRUTH])
-                    .with_labels(["true object"])
+                rec.log_static(
+                    "world/object/truth",
+                    &rerun::Ellipses2D::from_centers_and_half_sizes([c], [[a, a]])
+                        .with_colors([TRUTH])
+                        .with_labels(["true sphere"]),
+                )
             }
-        };
-        rec.log_static("world/object/truth", &shape)
-            .map_err(failed)?;
+        }
+        .map_err(failed)?;
     }
     Ok(())
 }
