@@ -248,3 +248,28 @@ fn a_lateral_pair_breaks_the_mirror_symmetry() {
     assert!(asymmetry > 1e-5, "left/right contrast {asymmetry}");
     assert!((left[0] - right[0]).abs() > 1e-9);
 }
+
+/// The free functions add up to the precomputed model: R = A + S + W.
+#[test]
+fn the_kernel_terms_add_up_to_the_model() {
+    use elocate::model::{
+        MeasurementModel, Probe, Sphere, free_space_resistance, sphere_resistance, wall_resistance,
+    };
+    let probe = Probe::<3>::from_slice(&default_electrodes()).unwrap();
+    let conductivity = ObjectConductivity::Finite(0.2);
+    let model = MeasurementModel::new(probe, 0.04, 5.0, conductivity, 6);
+    let sphere = Sphere::from_polar(0.09, 0.7, 0.025);
+    let corner = Corner {
+        dx: 0.2,
+        dy: 0.15,
+        theta_c: -0.4,
+    };
+    let sum = free_space_resistance(&probe, 0.04)
+        + sphere_resistance(&probe, 0.04, &sphere, conductivity, 6)
+        + wall_resistance(&probe, 0.04, &corner);
+    assert_relative_eq!(
+        sum,
+        model.resistance(Some(&sphere), Some(&corner)),
+        max_relative = 1e-14
+    );
+}

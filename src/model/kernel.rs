@@ -3,6 +3,7 @@
 //! R_ab = K_00 − K_a0 − K_0b + K_ab. The reduction is linear, so the terms add in R as they do in K.
 
 use super::geometry::{Corner, Electrode, ObjectConductivity, Probe, Sphere};
+use super::measurement::MAX_MULTIPOLE_ORDER;
 use nalgebra::{SMatrix, Vector2};
 use std::f64::consts::PI;
 
@@ -119,7 +120,8 @@ pub(crate) fn sphere_resistance_with_kappa<const M: usize>(
 /// Most electrodes a probe may have (E0 and up to 8 receivers).
 pub const MAX_ELECTRODES: usize = 9;
 /// Sphere term S reduced to R for a sphere of conductivity `conductivity` truncated at
-/// multipole order `order` (L ≥ 1; L = 1 is the paper's dipole).
+/// multipole order `order` (1 ≤ L ≤ [`MAX_MULTIPOLE_ORDER`]; L = 1 is the paper's dipole).
+/// Allocates nothing.
 pub fn sphere_resistance<const M: usize>(
     probe: &Probe<M>,
     medium_conductivity: f64,
@@ -127,17 +129,19 @@ pub fn sphere_resistance<const M: usize>(
     conductivity: ObjectConductivity,
     order: usize,
 ) -> SMatrix<f64, M, M> {
-    let order = order.max(1);
-    let kappa: Vec<f64> = (1..=order)
-        .map(|l| conductivity.kappa(l, medium_conductivity))
-        .collect();
-    let (a, b): (Vec<f64>, Vec<f64>) = (0..order)
-        .map(|l| {
-            let lf = l as f64;
-            ((2.0 * lf + 1.0) / (lf + 1.0), lf / (lf + 1.0))
-        })
-        .unzip();
-    sphere_resistance_with_kappa(probe, medium_conductivity, sphere, &kappa, (&a, &b))
+    let order = order.clamp(1, MAX_MULTIPOLE_ORDER);
+    let mut kappa = [0.0; MAX_MULTIPOLE_ORDER];
+    for (l, k) in kappa.iter_mut().enumerate().take(order) {
+        *k = conductivity.kappa(l + 1, medium_conductivity);
+    }
+    let (a, b) = legendre_coefficients::<MAX_MULTIPOLE_ORDER>();
+    sphere_resistance_with_kappa(
+        probe,
+        medium_conductivity,
+        sphere,
+        &kappa[..order],
+        (&a, &b),
+    )
 }
 
 /// Insulating walls by the method of images, reduced to R. With P_i = Rot(θc) p_i, the images of
@@ -149,7 +153,7 @@ pub fn wall_resistance<const M: usize>(
     corner: &Corner,
 ) -> SMatrix<f64, M, M> {
     let scale = 1.0 / (4.0 * PI * medium_conductivity);
-    // Per electrode: its corner-frame position and its offsets ξ = X − dx, η = Y − dy.
+    // Per electrode: its corner-frame position and its offsets X − dx, Y − dy to the walls.
     let rotation = corner.rotation();
     let (p0, ps) = per_electrode(probe, |e| {
         let p = rotation * e.position;
