@@ -302,6 +302,63 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
     log_scene(rec, output, n, has_truth)
 }
 
+/// The style of a drawn shape: colour, line radius and an optional label, logged once.
+struct Style {
+    color: u32,
+    line: f32,
+    label: Option<&'static str>,
+}
+
+/// Line strips that change over `times`: `per_frame` strips per instant, styled once.
+fn strips_over_time(
+    rec: &RecordingStream,
+    path: &str,
+    style: &Style,
+    strips: Vec<Vec<Point>>,
+    per_frame: usize,
+    times: &TimeColumn,
+) -> Result<(), Error> {
+    let mut look = rerun::LineStrips2D::update_fields()
+        .with_colors([style.color])
+        .with_radii([style.line]);
+    if let Some(label) = style.label {
+        look = look.with_labels([label]);
+    }
+    rec.log_static(path, &look).map_err(failed)?;
+    let frames = strips.len() / per_frame.max(1);
+    let columns = rerun::LineStrips2D::update_fields()
+        .with_strips(strips)
+        .columns(vec![per_frame; frames])
+        .map_err(failed)?;
+    rec.send_columns(path, [times.clone()], columns)
+        .map_err(failed)
+}
+
+/// One circle per instant of `times` (centre, radius), styled once.
+fn circles_over_time(
+    rec: &RecordingStream,
+    path: &str,
+    style: &Style,
+    circles: Vec<(Point, f32)>,
+    times: &TimeColumn,
+) -> Result<(), Error> {
+    let mut look = rerun::Ellipses2D::update_fields()
+        .with_colors([style.color])
+        .with_line_radii([style.line]);
+    if let Some(label) = style.label {
+        look = look.with_labels([label]);
+    }
+    rec.log_static(path, &look).map_err(failed)?;
+    let ones = vec![1usize; circles.len()];
+    let columns = rerun::Ellipses2D::update_fields()
+        .with_centers(circles.iter().map(|c| c.0))
+        .with_half_sizes(circles.iter().map(|c| [c.1, c.1]))
+        .columns(ones)
+        .map_err(failed)?;
+    rec.send_columns(path, [times.clone()], columns)
+        .map_err(failed)
+}
+
 fn log_scene(
     rec: &RecordingStream,
     output: &RunOutput,
@@ -311,14 +368,14 @@ fn log_scene(
     let scene = output.scene;
     let records = &output.records;
     // The probe: its body as a line along the axis, its electrodes as labelled points.
-    let xs: Vec<f64> = output.electrodes.iter().map(|e| e.position.x).collect();
-    let (xmin, xmax) = xs
+    let (xmin, xmax) = output
+        .electrodes
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(*x), b.max(*x))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+            (a.min(e.position.x), b.max(e.position.x))
         });
-    let body = [[xmin as f32 - 0.01, 0.0], [xmax as f32 + 0.01, 0.0]];
     // Drawn in (x, −y); the axis y = 0 is its own mirror image.
+    let body = [[xmin as f32 - 0.01, 0.0], [xmax as f32 + 0.01, 0.0]];
     rec.log_static(
         "sensor/body",
         &rerun::LineStrips2D::new([body])
@@ -350,113 +407,86 @@ fn log_scene(
     .map_err(failed)?;
 
     let frames = drawing::frame_rows(records.len(), MAX_SCENE_FRAMES);
-    let frame_times = TimeColumn::new_duration_secs("time", frames.iter().map(|&k| records[k].t));
-    let ones = vec![1usize; frames.len()];
-    let center = |k: usize| drawing::center(scene, &records[k].state[..n]);
-    let radius = |k: usize| drawing::radius(scene, &records[k].state[..n]) as f32;
+    let times = TimeColumn::new_duration_secs("time", frames.iter().map(|&k| records[k].t));
+    let center = |state: &[f64]| drawing::center(scene, &state[..n]);
+    let radius = |state: &[f64]| drawing::radius(scene, &state[..n]) as f32;
+    let truth = |k: usize| records[k].truth.unwrap_or_default();
+    let world = drawing::world_poses(output, false);
 
-    rec.log_static(
-        "sensor/object/estimate",
-        &rerun::Ellipses2D::update_fields()
-            .with_colors([ESTIMATE])
-            .with_line_radii([0.0015])
-            .with_labels(["estimate"]),
-    )
-    .map_err(failed)?;
-    let columns = rerun::Ellipses2D::update_fields()
-        .with_centers(frames.iter().map(|&k| screen(drawing::as_point(center(k)))))
-        .with_half_sizes(frames.iter().map(|&k| [radius(k), radius(k)]))
-        .columns(ones.clone())
-        .map_err(failed)?;
-    rec.send_columns("sensor/object/estimate", [frame_times.clone()], columns)
-        .map_err(failed)?;
-
-    let ellipses: Vec<Vec<Point>> = frames
+    let estimate = Style {
+        color: ESTIMATE,
+        line: 0.0015,
+        label: Some("estimate"),
+    };
+    let circles = frames
+        .iter()
+        .map(|&k| {
+            (
+                screen(drawing::as_point(center(&records[k].state))),
+                radius(&records[k].state),
+            )
+        })
+        .collect();
+    circles_over_time(rec, "sensor/object/estimate", &estimate, circles, &times)?;
+    let ellipses = frames
         .iter()
         .map(|&k| {
             screen_all(drawing::confidence_ellipse(
-                center(k),
+                center(&records[k].state),
                 records[k].center_covariance,
                 2.0,
                 48,
             ))
         })
         .collect();
-    rec.log_static(
+    let band = Style {
+        color: BAND,
+        line: 0.0008,
+        label: None,
+    };
+    strips_over_time(
+        rec,
         "sensor/object/ellipse_2sigma",
-        &rerun::LineStrips2D::update_fields()
-            .with_colors([BAND])
-            .with_radii([0.0008]),
-    )
-    .map_err(failed)?;
-    let columns = rerun::LineStrips2D::update_fields()
-        .with_strips(ellipses)
-        .columns(ones.clone())
-        .map_err(failed)?;
-    rec.send_columns(
-        "sensor/object/ellipse_2sigma",
-        [frame_times.clone()],
-        columns,
-    )
-    .map_err(failed)?;
+        &band,
+        ellipses,
+        1,
+        &times,
+    )?;
 
-    let world = drawing::world_poses(output, false);
     if has_truth {
-        let truth = |k: usize| {
-            records[k]
-                .truth
-                .map_or([0.0; crate::run::MAX_STATES], |t| t)
-        };
         match (scene, output.side) {
             (SceneKind::Cube, Some(side)) => {
                 // The cube's faces are aligned with the world axes: in the sensor frame the square
                 // turns by −ψ(t).
-                let squares: Vec<Vec<Point>> = frames
+                let squares = frames
                     .iter()
                     .map(|&k| {
-                        screen_all(drawing::square(
-                            drawing::center(scene, &truth(k)[..n]),
-                            side,
-                            -world[k].heading,
-                        ))
+                        screen_all(drawing::square(center(&truth(k)), side, -world[k].heading))
                     })
                     .collect();
-                rec.log_static(
-                    "sensor/object/truth",
-                    &rerun::LineStrips2D::update_fields()
-                        .with_colors([TRUTH])
-                        .with_radii([0.0012])
-                        .with_labels(["true cube"]),
-                )
-                .map_err(failed)?;
-                let columns = rerun::LineStrips2D::update_fields()
-                    .with_strips(squares)
-                    .columns(ones.clone())
-                    .map_err(failed)?;
-                rec.send_columns("sensor/object/truth", [frame_times.clone()], columns)
-                    .map_err(failed)?;
+                let style = Style {
+                    color: TRUTH,
+                    line: 0.0012,
+                    label: Some("true cube"),
+                };
+                strips_over_time(rec, "sensor/object/truth", &style, squares, 1, &times)?;
             }
             _ => {
-                rec.log_static(
-                    "sensor/object/truth",
-                    &rerun::Ellipses2D::update_fields()
-                        .with_colors([TRUTH])
-                        .with_line_radii([0.0012])
-                        .with_labels(["truth"]),
-                )
-                .map_err(failed)?;
-                let columns = rerun::Ellipses2D::update_fields()
-                    .with_centers(frames.iter().map(|&k| {
-                        screen(drawing::as_point(drawing::center(scene, &truth(k)[..n])))
-                    }))
-                    .with_half_sizes(frames.iter().map(|&k| {
-                        let a = drawing::radius(scene, &truth(k)[..n]) as f32;
-                        [a, a]
-                    }))
-                    .columns(ones.clone())
-                    .map_err(failed)?;
-                rec.send_columns("sensor/object/truth", [frame_times.clone()], columns)
-                    .map_err(failed)?;
+                let circles = frames
+                    .iter()
+                    .map(|&k| {
+                        (
+                            screen(drawing::as_point(center(&truth(k)))),
+                            radius(&truth(k)),
+                        )
+                    })
+                    .collect();
+                let style = Style {
+                    color: TRUTH,
+                    line: 0.0012,
+                    label: Some("truth"),
+                };
+                circles_over_time(rec, "sensor/object/truth", &style, circles, &times)?;
             }
         }
     }
@@ -465,41 +495,24 @@ fn log_scene(
             drawing::walls_in_sensor_frame(state[0], state[1], state[2], WALL_LENGTH)
                 .map(screen_all)
         };
-        let strips: Vec<Vec<Point>> = frames
+        let strips = frames
             .iter()
             .flat_map(|&k| walls(&records[k].state))
             .collect();
-        rec.log_static(
-            "sensor/walls/estimate",
-            &rerun::LineStrips2D::update_fields()
-                .with_colors([ESTIMATE])
-                .with_radii([0.002]),
-        )
-        .map_err(failed)?;
-        let columns = rerun::LineStrips2D::update_fields()
-            .with_strips(strips)
-            .columns(vec![2usize; frames.len()])
-            .map_err(failed)?;
-        rec.send_columns("sensor/walls/estimate", [frame_times.clone()], columns)
-            .map_err(failed)?;
+        let style = Style {
+            color: ESTIMATE,
+            line: 0.002,
+            label: None,
+        };
+        strips_over_time(rec, "sensor/walls/estimate", &style, strips, 2, &times)?;
         if has_truth {
-            let strips: Vec<Vec<Point>> = frames
-                .iter()
-                .flat_map(|&k| walls(&records[k].truth.unwrap_or_default()))
-                .collect();
-            rec.log_static(
-                "sensor/walls/truth",
-                &rerun::LineStrips2D::update_fields()
-                    .with_colors([TRUTH])
-                    .with_radii([0.0012]),
-            )
-            .map_err(failed)?;
-            let columns = rerun::LineStrips2D::update_fields()
-                .with_strips(strips)
-                .columns(vec![2usize; frames.len()])
-                .map_err(failed)?;
-            rec.send_columns("sensor/walls/truth", [frame_times.clone()], columns)
-                .map_err(failed)?;
+            let strips = frames.iter().flat_map(|&k| walls(&truth(k))).collect();
+            let style = Style {
+                color: TRUTH,
+                line: 0.0012,
+                label: None,
+            };
+            strips_over_time(rec, "sensor/walls/truth", &style, strips, 2, &times)?;
         }
         rec.log_static(
             "world/walls",
@@ -523,8 +536,8 @@ fn log_scene(
             .with_radii([0.001]),
     )
     .map_err(failed)?;
+    let true_world = drawing::world_poses(output, true);
     if has_truth && scene == SceneKind::Corner {
-        let true_world = drawing::world_poses(output, true);
         let path: Vec<Point> = true_world
             .iter()
             .map(|p| screen(drawing::as_point(p.position)))
@@ -551,36 +564,28 @@ fn log_scene(
                 .iter()
                 .map(|&k| screen(drawing::as_point(world[k].position))),
         )
-        .columns(ones.clone())
+        .columns(vec![1usize; frames.len()])
         .map_err(failed)?;
-    rec.send_columns("world/sensor", [frame_times.clone()], columns)
+    rec.send_columns("world/sensor", [times.clone()], columns)
         .map_err(failed)?;
-    rec.log_static(
-        "world/object/estimate",
-        &rerun::Ellipses2D::update_fields()
-            .with_colors([ESTIMATE])
-            .with_line_radii([0.0015]),
-    )
-    .map_err(failed)?;
-    let columns = rerun::Ellipses2D::update_fields()
-        .with_centers(
-            frames
-                .iter()
-                .map(|&k| screen(drawing::to_world(&world[k], center(k)))),
-        )
-        .with_half_sizes(frames.iter().map(|&k| [radius(k), radius(k)]))
-        .columns(ones.clone())
-        .map_err(failed)?;
-    rec.send_columns("world/object/estimate", [frame_times], columns)
-        .map_err(failed)?;
+    let circles = frames
+        .iter()
+        .map(|&k| {
+            (
+                screen(drawing::to_world(&world[k], center(&records[k].state))),
+                radius(&records[k].state),
+            )
+        })
+        .collect();
+    let style = Style {
+        color: ESTIMATE,
+        line: 0.0015,
+        label: None,
+    };
+    circles_over_time(rec, "world/object/estimate", &style, circles, &times)?;
     if has_truth {
         let last = records.len() - 1;
-        let true_world = drawing::world_poses(output, true);
-        let truth = records[last].truth.unwrap_or_default();
-        let c = screen(drawing::to_world(
-            &true_world[last],
-            drawing::center(scene, &truth[..n]),
-        ));
+        let c = screen(drawing::to_world(&true_world[last], center(&truth(last))));
         // The cube as an axis-aligned square (its faces are aligned with the world axes), a
         // sphere as its circle.
         match (scene, output.side) {
@@ -590,15 +595,15 @@ fn log_scene(
                     .with_colors([TRUTH])
                     .with_labels(["true cube"]),
             ),
-            _ => {
-                let a = drawing::radius(scene, &truth[..n]) as f32;
-                rec.log_static(
-                    "world/object/truth",
-                    &rerun::Ellipses2D::from_centers_and_half_sizes([c], [[a, a]])
-                        .with_colors([TRUTH])
-                        .with_labels(["true sphere"]),
+            _ => rec.log_static(
+                "world/object/truth",
+                &rerun::Ellipses2D::from_centers_and_half_sizes(
+                    [c],
+                    [[radius(&truth(last)), radius(&truth(last))]],
                 )
-            }
+                .with_colors([TRUTH])
+                .with_labels(["true sphere"]),
+            ),
         }
         .map_err(failed)?;
     }
