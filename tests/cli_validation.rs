@@ -312,24 +312,32 @@ process_sd = { dx = 1e-3, dy = 1e-3, theta_c = 3e-3, d = 1e-3, theta = 3e-3, a =
 measurement_sd = 2e-7
 "#;
 
+/// Asserts that `elocate simulate` rejects the scenario with exit 2 at `location` for `rule`,
+/// writing no CSV.
+fn assert_simulate_error(path: &Path, location: &str, rule: &str) {
+    let out = path.with_file_name("x.csv");
+    let output = elocate()
+        .arg("simulate")
+        .arg(path)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(location) && stderr.contains(rule),
+        "{stderr}"
+    );
+    assert!(!out.exists());
+}
+
 #[test]
 fn an_initial_sensor_outside_the_walls_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("scenario.toml");
     std::fs::write(&path, CORNER).unwrap();
-    let output = elocate()
-        .args(["simulate"])
-        .arg(&path)
-        .arg("--out")
-        .arg(dir.path().join("x.csv"))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2));
-    assert!(
-        stderr.contains("scenario.toml:8:") && stderr.contains("the sensor is outside the walls"),
-        "{stderr}"
-    );
+    assert_simulate_error(&path, "scenario.toml:8:", "the sensor is outside the walls");
 }
 
 #[test]
@@ -654,19 +662,7 @@ fn a_simulation_too_long_to_write_is_an_error() {
             "measurement_sd = 2e-7\n[truth]\ninitial = { d = 0.257, theta = 0.294, a = 0.0305 }\n[simulate]\ndt = 1e-9\nsegments = [ { duration = 10.0, v = 0.04, omega = 0.0 } ]",
         )],
     );
-    let output = elocate()
-        .arg("simulate")
-        .arg(&path)
-        .arg("--out")
-        .arg(dir.path().join("x.csv"))
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2));
-    assert!(
-        stderr.contains("scenario.toml:22:") && stderr.contains("would give 10000000001 rows"),
-        "{stderr}"
-    );
+    assert_simulate_error(&path, "scenario.toml:22:", "would give 10000000001 rows");
 }
 
 #[test]
