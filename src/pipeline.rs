@@ -83,35 +83,32 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         true => Some(staged.temporary_for(&out_dir.join("recording.rrd"))?),
         false => None,
     };
-    let (experiment, output, summary) = std::thread::scope(|scope| -> Result<_, Error> {
-        let opening = recording_file
-            .as_deref()
-            .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
-        let experiment = load_experiment(&scenario, request.data.as_deref())?;
-        let output = run(
-            &scenario,
-            &experiment,
-            RunOptions {
-                smooth: request.smooth,
-            },
-        )?;
-        let stream = opening
-            .map(|handle| {
-                handle.join().unwrap_or_else(|_| {
-                    Err(Error::Output(
-                        "recording: the recording thread failed".into(),
-                    ))
+    let (experiment, output, (summary, smoothed_summary)) =
+        std::thread::scope(|scope| -> Result<_, Error> {
+            let opening = recording_file
+                .as_deref()
+                .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
+            let experiment = load_experiment(&scenario, request.data.as_deref())?;
+            let output = run(
+                &scenario,
+                &experiment,
+                RunOptions {
+                    smooth: request.smooth,
+                },
+            )?;
+            let stream = opening
+                .map(|handle| {
+                    handle.join().unwrap_or_else(|_| {
+                        Err(Error::Output(
+                            "recording: the recording thread failed".into(),
+                        ))
+                    })
                 })
-            })
-            .transpose()?;
-        let summary = write_outputs(&output, &out_dir, request, stream, &mut staged, started)?;
-        Ok((experiment, output, summary))
-    })?;
+                .transpose()?;
+            let summary = write_outputs(&output, &out_dir, request, stream, &mut staged, started)?;
+            Ok((experiment, output, summary))
+        })?;
     staged.commit()?;
-    let smoothed_summary = output
-        .smoothed
-        .as_ref()
-        .map(|s| Summary::of(&output, s, summary.runtime_s));
     Ok(RunReport {
         scenario,
         out_dir,
@@ -152,7 +149,7 @@ fn text_outputs(
 
 /// Writes every output of a run into `out_dir` as staged files (committed by the caller): the
 /// recording into `stream` (if any) on this thread, the text outputs on another, then
-/// `summary.json` with the run time so far.
+/// `summary.json` with the run time so far. Returns the filter's and the smoother's summaries.
 pub fn write_outputs(
     output: &RunOutput,
     out_dir: &Path,
@@ -160,7 +157,7 @@ pub fn write_outputs(
     stream: Option<rerun::RecordingStream>,
     staged: &mut StagedFiles,
     started: Instant,
-) -> Result<Summary, Error> {
+) -> Result<(Summary, Option<Summary>), Error> {
     let files = std::thread::scope(|scope| -> Result<_, Error> {
         let texts = scope.spawn(|| text_outputs(output, out_dir, request));
         if let Some(stream) = stream {
@@ -174,15 +171,16 @@ pub fn write_outputs(
         staged.write(&path, text.as_bytes())?;
     }
     let summary = Summary::of(output, &output.records, started.elapsed().as_secs_f64());
+    let smoothed = output
+        .smoothed
+        .as_ref()
+        .map(|s| Summary::of(output, s, summary.runtime_s));
     let mut json = summary.to_json();
-    if let (Some(smoothed), Some(object)) = (&output.smoothed, json.as_object_mut()) {
-        object.insert(
-            "smoothed".into(),
-            Summary::of(output, smoothed, summary.runtime_s).to_json(),
-        );
+    if let (Some(smoothed), Some(object)) = (&smoothed, json.as_object_mut()) {
+        object.insert("smoothed".into(), smoothed.to_json());
     }
     let text = serde_json::to_string_pretty(&json)
         .map_err(|e| Error::Output(format!("summary.json: {e}")))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;
-    Ok(summary)
+    Ok((summary, smoothed))
 }
