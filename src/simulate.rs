@@ -5,7 +5,7 @@
 
 use crate::error::{InputError, Location};
 use crate::experiment::Experiment;
-use crate::model::{Corner, Pose, Sphere, unicycle_step, wrap_angle};
+use crate::model::{Corner, Pose, Probe, Sphere, unicycle_step, wrap_angle};
 use crate::scenario::{Scenario, SimulateSettings};
 use crate::scene::SceneKind;
 use nalgebra::Vector2;
@@ -116,6 +116,12 @@ fn simulate_with<const M: usize>(
             state[2] = c.theta_c;
         }
         let sphere = Sphere { center, radius };
+        check_geometry(&model.probe, &sphere, corner.as_ref()).map_err(|rule| {
+            InputError::at(
+                Location::WholeFile(scenario.path.clone()),
+                format!("the simulated path is not physical at t = {t} s: {rule}"),
+            )
+        })?;
         let currents = model
             .currents(Some(&sphere), corner.as_ref())
             .ok_or_else(|| {
@@ -141,4 +147,24 @@ fn simulate_with<const M: usize>(
         pose = unicycle_step(&pose, v, omega, settings.dt);
     }
     Ok(experiment)
+}
+
+/// The physical rules along a simulated path: the sphere clear of every electrode and, in a
+/// corner, every electrode at least its radius inside both walls.
+fn check_geometry<const M: usize>(
+    probe: &Probe<M>,
+    sphere: &Sphere,
+    corner: Option<&Corner>,
+) -> Result<(), String> {
+    for (i, e) in probe.electrodes().enumerate() {
+        if (sphere.center - e.position).norm() <= sphere.radius + e.radius {
+            return Err(format!("the sphere overlaps electrode E{i}"));
+        }
+    }
+    if let Some(corner) = corner
+        && corner.clearance(probe) < 0.0
+    {
+        return Err("an electrode is outside the walls".into());
+    }
+    Ok(())
 }

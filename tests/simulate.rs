@@ -37,12 +37,12 @@ segments = [ { duration = 2.0, v = 0.05, omega = 0.0 }, { duration = 3.0, v = 0.
 fn turning(scene: &str, noise: &str) -> Scenario {
     let (initial, sd) = if scene == "corner" {
         (
-            "{ dx = 0.5, dy = 0.3, theta_c = 0.4, d = 0.25, theta = 0.6, a = 0.03 }",
+            "{ dx = 0.8, dy = 0.6, theta_c = 0.4, d = 0.25, theta = -0.6, a = 0.03 }",
             "{ dx = 0.1, dy = 0.1, theta_c = 0.1, d = 0.1, theta = 0.1, a = 0.01 }",
         )
     } else {
         (
-            "{ d = 0.25, theta = 0.6, a = 0.03 }",
+            "{ d = 0.25, theta = -0.6, a = 0.03 }",
             "{ d = 0.1, theta = 0.1, a = 0.01 }",
         )
     };
@@ -81,7 +81,7 @@ fn rows_controls_and_sphere_truth_follow_the_closed_form_arcs() {
     let scenario = turning("sphere", "0.0");
     let experiment = elocate::simulate::simulate(&scenario, None).unwrap();
     assert_eq!(experiment.rows(), 376); // round(7.5 / 0.02) + 1
-    let world = nalgebra::Vector2::new(0.25 * f64::cos(0.6), 0.25 * f64::sin(0.6));
+    let world = nalgebra::Vector2::new(0.25 * f64::cos(-0.6), 0.25 * f64::sin(-0.6));
     for k in 0..experiment.rows() {
         let t = experiment.t[k];
         assert_relative_eq!(t, k as f64 * 0.02, epsilon = 1e-12);
@@ -119,8 +119,8 @@ fn corner_truth_follows_the_closed_form_arcs() {
     for k in 0..experiment.rows() {
         let (x, y, psi) = closed_form_pose(experiment.t[k], 0.4);
         let truth = experiment.truth(k).unwrap();
-        assert_relative_eq!(truth[0], 0.5 - x, epsilon = 1e-9);
-        assert_relative_eq!(truth[1], 0.3 - y, epsilon = 1e-9);
+        assert_relative_eq!(truth[0], 0.8 - x, epsilon = 1e-9);
+        assert_relative_eq!(truth[1], 0.6 - y, epsilon = 1e-9);
         assert_relative_eq!(wrap_angle(truth[2] - psi), 0.0, epsilon = 1e-9);
     }
 }
@@ -225,5 +225,50 @@ fn the_same_seed_gives_the_same_file() {
     assert!(
         again == fixture,
         "fixtures/sphere.csv is stale: regenerate it with `elocate simulate scenarios/sphere.toml --out fixtures/sphere.csv`"
+    );
+}
+
+#[test]
+fn a_path_through_a_wall_or_the_sphere_is_rejected() {
+    // Heading straight for wall x (0.5 m ahead at θc = 0.4 rad) for long enough to reach it.
+    let text = TURNING
+        .replace("SCENE", "corner")
+        .replace(
+            "INITIAL",
+            "{ dx = 0.5, dy = 0.3, theta_c = 0.0, d = 0.25, theta = 0.6, a = 0.03 }",
+        )
+        .replace(
+            "SD",
+            "{ dx = 0.1, dy = 0.1, theta_c = 0.1, d = 0.1, theta = 0.1, a = 0.01 }",
+        )
+        .replace("NOISE", "0.0")
+        .replace(
+            "{ duration = 2.0, v = 0.05, omega = 0.0 }",
+            "{ duration = 20.0, v = 0.05, omega = 0.0 }",
+        );
+    let scenario = Scenario::parse(std::path::Path::new("wall.toml"), text, &[]).unwrap();
+    let error = match elocate::simulate::simulate(&scenario, None) {
+        Ok(_) => panic!("the path should have been rejected"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        error.contains("the simulated path is not physical at t = ")
+            && error.contains("outside the walls"),
+        "{error}"
+    );
+    // A sphere dead ahead on the axis is run into.
+    let text = TURNING
+        .replace("SCENE", "sphere")
+        .replace("INITIAL", "{ d = 0.2, theta = 0.0, a = 0.03 }")
+        .replace("SD", "{ d = 0.1, theta = 0.1, a = 0.01 }")
+        .replace("NOISE", "0.0");
+    let scenario = Scenario::parse(std::path::Path::new("ahead.toml"), text, &[]).unwrap();
+    let error = match elocate::simulate::simulate(&scenario, None) {
+        Ok(_) => panic!("the path should have been rejected"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        error.contains("the sphere overlaps electrode E3"),
+        "{error}"
     );
 }
