@@ -46,21 +46,26 @@ fn elocate() -> Command {
 
 /// Runs `elocate run` on the scenario with the bundled sphere CSV; returns (code, stderr).
 fn run(dir: &Path, scenario: &Path, extra: &[&str]) -> (i32, String) {
-    let output = elocate()
+    let output = run_on(dir, scenario, &repo("fixtures/sphere.csv"), extra);
+    (
+        output.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+/// Runs `elocate run` on the scenario with `csv`, into `dir/out`, without a recording.
+fn run_on(dir: &Path, scenario: &Path, csv: &Path, extra: &[&str]) -> std::process::Output {
+    elocate()
         .arg("run")
         .arg(scenario)
         .arg("--data")
-        .arg(repo("fixtures/sphere.csv"))
+        .arg(csv)
         .arg("--out")
         .arg(dir.join("out"))
         .arg("--no-recording")
         .args(extra)
         .output()
-        .unwrap();
-    (
-        output.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&output.stderr).into_owned(),
-    )
+        .unwrap()
 }
 
 /// Asserts exit 2 and a message `scenario.toml:LINE:COL: …RULE…`.
@@ -423,16 +428,7 @@ fn csv_error(content: &str, line: usize, rule: &str) {
     let path = scenario(dir.path(), &[]);
     let csv = dir.path().join("data.csv");
     std::fs::write(&csv, content).unwrap();
-    let output = elocate()
-        .arg("run")
-        .arg(&path)
-        .arg("--data")
-        .arg(&csv)
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .arg("--no-recording")
-        .output()
-        .unwrap();
+    let output = run_on(dir.path(), &path, &csv, &[]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{content}: {stderr}");
     let location = format!("data.csv:{line}:");
@@ -509,16 +505,7 @@ fn an_empty_file_is_an_error() {
     let path = scenario(dir.path(), &[]);
     let csv = dir.path().join("data.csv");
     std::fs::write(&csv, "").unwrap();
-    let output = elocate()
-        .arg("run")
-        .arg(&path)
-        .arg("--data")
-        .arg(&csv)
-        .arg("--no-recording")
-        .arg("--out")
-        .arg(dir.path().join("o"))
-        .output()
-        .unwrap();
+    let output = run_on(dir.path(), &path, &csv, &[]);
     assert_eq!(output.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&output.stderr).contains("data.csv: empty file"));
 }
@@ -541,16 +528,7 @@ fn empty_and_nan_currents_are_missing_measurements_and_extra_columns_are_named_o
     }
     let csv = dir.path().join("gappy.csv");
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
-    let output = elocate()
-        .arg("run")
-        .arg(&path)
-        .arg("--data")
-        .arg(&csv)
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .arg("--no-recording")
-        .output()
-        .unwrap();
+    let output = run_on(dir.path(), &path, &csv, &[]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(0), "{stderr}");
     assert_eq!(stderr.matches("comment").count(), 1, "{stderr}");
@@ -672,16 +650,7 @@ fn a_byte_order_mark_and_crlf_line_ends_are_accepted() {
     let original = std::fs::read_to_string(repo("fixtures/sphere.csv")).unwrap();
     let csv = dir.path().join("excel.csv");
     std::fs::write(&csv, format!("\u{feff}{}", original.replace('\n', "\r\n"))).unwrap();
-    let output = elocate()
-        .arg("run")
-        .arg(&path)
-        .arg("--data")
-        .arg(&csv)
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .arg("--no-recording")
-        .output()
-        .unwrap();
+    let output = run_on(dir.path(), &path, &csv, &[]);
     assert_eq!(
         output.status.code(),
         Some(0),
