@@ -3,13 +3,13 @@
 //! (25 s at 1 kHz) with and without the recording; and sweep throughput at 1 and 2 jobs.
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use elocate::filter::{SigmaWeights, System, Ukf};
+use elocate::filter::{System, Ukf};
 use elocate::model::MeasurementModel;
 use elocate::output::experiment_csv;
 use elocate::pipeline::{RunRequest, execute_run};
 use elocate::scenario::Scenario;
 use elocate::scene::{Control, CornerSystem, SphereSystem};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 use std::path::{Path, PathBuf};
 
 fn scenario(name: &str, overrides: &[&str]) -> Scenario {
@@ -26,15 +26,10 @@ fn model(s: &Scenario) -> MeasurementModel<3> {
 }
 
 fn filter<const N: usize>(s: &Scenario) -> Ukf<N, 3> {
-    let f = &s.filter;
-    let x0 = SVector::<f64, N>::from_iterator(f.initial.iter().copied());
-    let p0 = SMatrix::<f64, N, N>::from_diagonal(&SVector::from_iterator(
-        f.initial_sd.iter().map(|v| v * v * 0.01),
-    ));
-    let rm = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::from_iterator(
-        f.measurement_sd.iter().map(|v| v * v),
-    ));
-    Ukf::new(x0, p0, SigmaWeights::new(N, f.alpha, f.beta, f.kappa), rm)
+    // A tenth of the initial spread: the steady stepping of a converging run.
+    let mut ukf = s.filter.ukf::<N, 3>();
+    ukf.p *= 0.01;
+    ukf
 }
 
 fn bench_step<const N: usize, S: System<N, 3, Control = Control>>(
@@ -46,7 +41,7 @@ fn bench_step<const N: usize, S: System<N, 3, Control = Control>>(
     let ukf = filter::<N>(s);
     let truth = SVector::<f64, N>::from_iterator(s.truth.clone().expect("truth"));
     let z = system.observe(&truth).expect("currents");
-    let q = SVector::<f64, N>::from_iterator(s.filter.process_sd.iter().copied());
+    let q = s.filter.process_sd::<N>();
     let control = Control {
         v: 0.04,
         omega: 0.01,

@@ -2,27 +2,21 @@
 //! steps of the sphere (L = 1 or 8) or corner (L = 8) scene. Timings on a shared VM are noisy;
 //! instruction counts are repeatable. Usage: `cargo run --release --example steps -- s1|s8|c8`.
 
-use elocate::filter::{SigmaWeights, System, Ukf};
+use elocate::filter::System;
 use elocate::scenario::Scenario;
 use elocate::scene::{Control, CornerSystem, SphereSystem};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 fn run<const N: usize, S: System<N, 3, Control = Control>>(
     sys: &S,
     s: &Scenario,
     steps: usize,
 ) -> f64 {
     let f = &s.filter;
-    let x0 = SVector::<f64, N>::from_iterator(f.initial.iter().copied());
-    let p0 = SMatrix::<f64, N, N>::from_diagonal(&SVector::from_iterator(
-        f.initial_sd.iter().map(|v| v * v * 0.01),
-    ));
-    let rm = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::from_iterator(
-        f.measurement_sd.iter().map(|v| v * v),
-    ));
-    let ukf = Ukf::<N, 3>::new(x0, p0, SigmaWeights::new(N, f.alpha, f.beta, f.kappa), rm);
+    let mut ukf = f.ukf::<N, 3>();
+    ukf.p *= 0.01;
     let truth = SVector::<f64, N>::from_iterator(s.truth.clone().unwrap());
     let z = sys.observe(&truth).unwrap();
-    let q = SVector::<f64, N>::from_iterator(f.process_sd.iter().copied());
+    let q = f.process_sd::<N>();
     let mut acc = 0.0;
     for _ in 0..steps {
         let mut u = ukf.clone();

@@ -4,7 +4,7 @@
 
 use crate::error::{Error, InputError, Location};
 use crate::experiment::Experiment;
-use crate::filter::{SigmaWeights, SmootherStep, System, Ukf, rts_smooth};
+use crate::filter::{SmootherStep, System, rts_smooth};
 use crate::model::wrap_angle;
 use crate::scenario::{MAX_RECEIVERS, Scenario};
 use crate::scene::{Control, CornerSystem, SceneKind, SphereSystem};
@@ -147,17 +147,8 @@ where
     S: System<N, M, Control = Control>,
 {
     let started = Instant::now();
-    let f = &scenario.filter;
-    let x0 = SVector::<f64, N>::from_iterator(f.initial.iter().copied());
-    let p0 = SMatrix::<f64, N, N>::from_diagonal(&SVector::from_iterator(
-        f.initial_sd.iter().map(|s| s * s),
-    ));
-    let rm = SMatrix::<f64, M, M>::from_diagonal(&SVector::from_iterator(
-        f.measurement_sd.iter().map(|s| s * s),
-    ));
-    let q = SVector::<f64, N>::from_iterator(f.process_sd.iter().copied());
-    let weights = SigmaWeights::new(N, f.alpha, f.beta, f.kappa);
-    let mut ukf = Ukf::<N, M>::new(x0, p0, weights, rm);
+    let mut ukf = scenario.filter.ukf::<N, M>();
+    let q = scenario.filter.process_sd::<N>();
     let offset = scenario.scene.sphere_offset();
     let rows = experiment.rows();
     let mut records = Vec::with_capacity(rows);

@@ -1,11 +1,11 @@
 //! The hot path allocates nothing: a counting global allocator watches 1,000 UKF steps (update and
 //! predict) of the sphere scene at L = 1 and L = 8 and of the corner scene at L = 8.
 
-use elocate::filter::{SigmaWeights, System, Ukf};
+use elocate::filter::System;
 use elocate::model::MeasurementModel;
 use elocate::scenario::Scenario;
 use elocate::scene::{Control, CornerSystem, SphereSystem};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 use std::alloc::{GlobalAlloc, Layout, System as SystemAllocator};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -46,18 +46,10 @@ fn allocations_in_steps<const N: usize, S: System<N, 3, Control = Control>>(
     system: &S,
     s: &Scenario,
 ) -> usize {
-    let f = &s.filter;
-    let x0 = SVector::<f64, N>::from_iterator(f.initial.iter().copied());
-    let p0 = SMatrix::<f64, N, N>::from_diagonal(&SVector::from_iterator(
-        f.initial_sd.iter().map(|v| v * v),
-    ));
-    let rm = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::from_iterator(
-        f.measurement_sd.iter().map(|v| v * v),
-    ));
-    let q = SVector::<f64, N>::from_iterator(f.process_sd.iter().copied());
+    let q = s.filter.process_sd::<N>();
     let truth = SVector::<f64, N>::from_iterator(s.truth.clone().unwrap());
     let z = system.observe(&truth).unwrap();
-    let mut ukf = Ukf::<N, 3>::new(x0, p0, SigmaWeights::new(N, f.alpha, f.beta, f.kappa), rm);
+    let mut ukf = s.filter.ukf::<N, 3>();
     let control = Control {
         v: 0.04,
         omega: 0.02,

@@ -7,9 +7,11 @@ mod source;
 pub use source::ScenarioSource;
 
 use crate::error::{InputError, Location};
+use crate::filter::{SigmaWeights, Ukf};
 use crate::model::{Corner, Electrode, MeasurementModel, ObjectConductivity, Probe, Sphere};
 use crate::scene::SceneKind;
 use file::{MeasurementSdFile, ScenarioFile, StateTable};
+use nalgebra::{SMatrix, SVector};
 use serde::Deserialize;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -44,6 +46,26 @@ pub struct FilterSettings {
     pub beta: f64,
     /// Secondary scaling κ.
     pub kappa: f64,
+}
+
+impl FilterSettings {
+    /// The UKF these settings start: x₀ = `initial`, P₀ = diag(`initial_sd`²),
+    /// Rm = diag(`measurement_sd`²) and the sigma weights of (α, β, κ). N and M must be the
+    /// scene's state count and the probe's receiver count, as they are for a validated scenario.
+    pub fn ukf<const N: usize, const M: usize>(&self) -> Ukf<N, M> {
+        let squares = |values: &[f64]| values.iter().map(|v| v * v).collect::<Vec<_>>();
+        Ukf::new(
+            SVector::from_column_slice(&self.initial),
+            SMatrix::from_diagonal(&SVector::from_column_slice(&squares(&self.initial_sd))),
+            SigmaWeights::new(N, self.alpha, self.beta, self.kappa),
+            SMatrix::from_diagonal(&SVector::from_column_slice(&squares(&self.measurement_sd))),
+        )
+    }
+
+    /// The process noise q per √s as a vector (Q_k = diag(q²) Δt_k).
+    pub fn process_sd<const N: usize>(&self) -> SVector<f64, N> {
+        SVector::from_column_slice(&self.process_sd)
+    }
 }
 
 /// One constant-control segment of a simulated path.
