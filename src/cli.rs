@@ -40,6 +40,10 @@ pub struct RunArgs {
     /// Also run the unscented RTS smoother and write smoothed.csv.
     #[arg(long)]
     pub smooth: bool,
+    /// Also fit the static world (object and walls at the first row) through the dead-reckoned
+    /// motion by Levenberg–Marquardt, write refined.csv, and report the Cramér–Rao bound.
+    #[arg(long)]
+    pub refine: bool,
     /// Do not write recording.rrd.
     #[arg(long)]
     pub no_recording: bool,

@@ -60,15 +60,30 @@ fn report(report: &RunReport) {
     if let Some(ratio) = s.a_over_side {
         println!("  a/side = {ratio:.4}");
     }
-    if let Some(smoothed) = report
-        .smoothed_summary
-        .as_ref()
-        .and_then(|s| s.truth.as_ref())
-    {
+    for (label, summary) in [
+        ("smoothed", &report.smoothed_summary),
+        ("refined", &report.refined_summary),
+    ] {
+        if let Some(truth) = summary.as_ref().and_then(|s| s.truth.as_ref()) {
+            println!(
+                "  {label} position error: final {:.3} mm, mean {:.3} mm",
+                truth.position_error_final * 1e3,
+                truth.position_error_mean * 1e3
+            );
+        }
+    }
+    if let Some(bound) = report.crlb_position {
+        println!("  Cramér–Rao bound on the final centre: {:.4} mm", bound * 1e3);
+    }
+    if report.hypotheses > 0 {
         println!(
-            "  smoothed position error: final {:.2} mm, mean {:.2} mm",
-            smoothed.position_error_final * 1e3,
-            smoothed.position_error_mean * 1e3
+            "  bank: {} hypotheses, {}",
+            report.hypotheses,
+            if report.ambiguous {
+                "AMBIGUOUS (see the warning)"
+            } else {
+                "the best is clear"
+            }
         );
     }
     println!(
@@ -81,6 +96,9 @@ fn report(report: &RunReport) {
             report.scenario.path.display(),
             report.repairs
         );
+    }
+    for warning in &report.warnings {
+        eprintln!("warning: {}: {warning}", report.scenario.path.display());
     }
     if !report.ignored_columns.is_empty() {
         eprintln!(
@@ -110,10 +128,12 @@ fn run(args: RunArgs) -> Result<i32, Error> {
             }),
             overrides: args.overrides.clone(),
             smooth: args.smooth,
+            refine: args.refine,
             recording: !args.no_recording,
             plots: args.plots,
         })
         .collect();
+    reject_shared_outputs(&requests)?;
     let results: Vec<Result<RunReport, Error>> = if several {
         let pool = thread_pool(args.jobs)?;
         pool.install(|| {
@@ -135,6 +155,56 @@ fn run(args: RunArgs) -> Result<i32, Error> {
         }
     }
     Ok(worst)
+}
+
+/// The output folder of a request as an absolute, lexically normalised path.
+fn output_folder(request: &RunRequest) -> std::path::PathBuf {
+    let folder = request.out.clone().unwrap_or_else(|| {
+        let stem = request
+            .scenario
+            .file_stem()
+            .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned());
+        std::path::Path::new("out").join(stem)
+    });
+    let absolute = std::env::current_dir().map_or(folder.clone(), |cwd| cwd.join(&folder));
+    let mut normal = std::path::PathBuf::new();
+    for part in absolute.components() {
+        match part {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                normal.pop();
+            }
+            other => normal.push(other),
+        }
+    }
+    normal
+}
+
+/// Refuses, before anything runs, a set of runs two of which would write into one folder.
+fn reject_shared_outputs(requests: &[RunRequest]) -> Result<(), Error> {
+    for (j, b) in requests.iter().enumerate() {
+        for a in &requests[..j] {
+            let folder = output_folder(a);
+            if folder == output_folder(b) {
+                let how = if a.scenario == b.scenario {
+                    "name each scenario once".to_string()
+                } else {
+                    "run them one at a time with their own --out, or rename one of the files so that their stems differ".to_string()
+                };
+                return Err(InputError::at(
+                    Location::Argument(b.scenario.display().to_string()),
+                    format!(
+                        "{} and {} would both write into {}: {how}",
+                        a.scenario.display(),
+                        b.scenario.display(),
+                        folder.display()
+                    ),
+                )
+                .into());
+            }
+        }
+    }
+    Ok(())
 }
 
 fn simulate(args: SimulateArgs) -> Result<i32, Error> {

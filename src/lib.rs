@@ -4,6 +4,7 @@
 
 #[macro_use]
 pub mod dispatch;
+pub mod bank;
 pub mod compare;
 pub mod error;
 pub mod experiment;
@@ -11,10 +12,12 @@ pub mod filter;
 pub mod model;
 pub mod output;
 pub mod pipeline;
+pub mod refine;
 pub mod run;
 pub mod scenario;
 pub mod scene;
 pub mod simulate;
 pub mod sweep;
+pub mod world;
 
 pub use error::{Error, InputError, Location};

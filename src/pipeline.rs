@@ -4,8 +4,9 @@
 
 use crate::error::{Error, InputError, Location};
 use crate::experiment::{Experiment, read_experiment};
+use crate::output::summary::run_summary;
 use crate::output::{StagedFiles, Summary, estimates_csv, plots, recording};
-use crate::run::{RunOptions, RunOutput, run};
+use crate::run::{Estimator, RunOptions, RunOutput, run};
 use crate::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -23,6 +24,8 @@ pub struct RunRequest {
     pub overrides: Vec<String>,
     /// Run the RTS smoother and write `smoothed.csv`.
     pub smooth: bool,
+    /// Fit the static world and write `refined.csv`.
+    pub refine: bool,
     /// Write `recording.rrd`.
     pub recording: bool,
     /// Write SVG figures.
@@ -40,6 +43,16 @@ pub struct RunReport {
     pub summary: Summary,
     /// The smoother's summary, with `--smooth`.
     pub smoothed_summary: Option<Summary>,
+    /// The refinement's summary, with `--refine`.
+    pub refined_summary: Option<Summary>,
+    /// The Cramér–Rao bound on the final centre (m), with `--refine`.
+    pub crlb_position: Option<f64>,
+    /// Warnings about consistency and ambiguity, also in `summary.json`.
+    pub warnings: Vec<String>,
+    /// Whether the bank found the result ambiguous.
+    pub ambiguous: bool,
+    /// Hypotheses the bank ran (0 with `search = "off"`).
+    pub hypotheses: usize,
     /// Columns of the CSV that were ignored.
     pub ignored_columns: Vec<String>,
     /// Covariance repairs made.
@@ -83,7 +96,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         true => Some(staged.temporary_for(&out_dir.join("recording.rrd"))?),
         false => None,
     };
-    let (experiment, output, (summary, smoothed_summary)) =
+    let (experiment, output, (summary, warnings)) =
         std::thread::scope(|scope| -> Result<_, Error> {
             let opening = recording_file
                 .as_deref()
@@ -94,6 +107,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
                 &experiment,
                 RunOptions {
                     smooth: request.smooth,
+                    refine: request.refine,
                 },
             )?;
             let stream = opening
@@ -112,31 +126,43 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     Ok(RunReport {
         scenario,
         out_dir,
+        smoothed_summary: output
+            .table(Estimator::Smoother)
+            .map(|t| Summary::of(&output, &t.records, summary.runtime_s)),
+        refined_summary: output
+            .table(Estimator::Refinement)
+            .map(|t| Summary::of(&output, &t.records, summary.runtime_s)),
+        crlb_position: output.crlb.as_ref().map(|c| c.position),
+        warnings,
+        ambiguous: output.search.as_ref().is_some_and(|s| s.ambiguous),
+        hypotheses: output.search.as_ref().map_or(0, |s| s.hypotheses.len()),
         summary,
-        smoothed_summary,
         ignored_columns: experiment.ignored.clone(),
         repairs: output.repairs,
         missing_rows: experiment.missing(),
     })
 }
 
-/// The text outputs of a run: `estimates.csv`, `smoothed.csv` and the figures, as (path, text).
+/// The text outputs of a run: a CSV per estimate table that has one (`estimates.csv`,
+/// `smoothed.csv`, `refined.csv`) and the figures, as (path, text).
 fn text_outputs(
     output: &RunOutput,
     out_dir: &Path,
     request: &RunRequest,
 ) -> Result<Vec<(PathBuf, String)>, Error> {
     let names = output.state_names;
-    let mut files = vec![(
-        out_dir.join("estimates.csv"),
-        estimates_csv(output.scene, names, output.receivers, &output.records),
-    )];
-    if let Some(smoothed) = &output.smoothed {
-        files.push((
-            out_dir.join("smoothed.csv"),
-            estimates_csv(output.scene, names, output.receivers, smoothed),
-        ));
-    }
+    let mut files: Vec<(PathBuf, String)> = output
+        .tables
+        .iter()
+        .filter_map(|table| {
+            table.estimator.file().map(|file| {
+                (
+                    out_dir.join(file),
+                    estimates_csv(output.scene, names, output.receivers, &table.records),
+                )
+            })
+        })
+        .collect();
     if request.plots {
         files.extend(
             plots::figures(output)?
@@ -149,7 +175,7 @@ fn text_outputs(
 
 /// Writes every output of a run into `out_dir` as staged files (committed by the caller): the
 /// recording into `stream` (if any) on this thread, the text outputs on another, then
-/// `summary.json` with the run time so far. Returns the filter's and the smoother's summaries.
+/// `summary.json` with the run time so far. Returns the filter's summary and the warnings.
 pub fn write_outputs(
     output: &RunOutput,
     out_dir: &Path,
@@ -157,7 +183,7 @@ pub fn write_outputs(
     stream: Option<rerun::RecordingStream>,
     staged: &mut StagedFiles,
     started: Instant,
-) -> Result<(Summary, Option<Summary>), Error> {
+) -> Result<(Summary, Vec<String>), Error> {
     let files = std::thread::scope(|scope| -> Result<_, Error> {
         let texts = scope.spawn(|| text_outputs(output, out_dir, request));
         if let Some(stream) = stream {
@@ -170,17 +196,11 @@ pub fn write_outputs(
     for (path, text) in files {
         staged.write(&path, text.as_bytes())?;
     }
-    let summary = Summary::of(output, &output.records, started.elapsed().as_secs_f64());
-    let smoothed = output
-        .smoothed
-        .as_ref()
-        .map(|s| Summary::of(output, s, summary.runtime_s));
-    let mut json = summary.to_json();
-    if let (Some(smoothed), Some(object)) = (&smoothed, json.as_object_mut()) {
-        object.insert("smoothed".into(), smoothed.to_json());
-    }
+    let runtime = started.elapsed().as_secs_f64();
+    let summary = Summary::of(output, &output.filter().records, runtime);
+    let (json, warnings) = run_summary(output, runtime);
     let text = serde_json::to_string_pretty(&json)
         .map_err(|e| Error::Output(format!("summary.json: {e}")))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;
-    Ok((summary, smoothed))
+    Ok((summary, warnings))
 }

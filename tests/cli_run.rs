@@ -19,7 +19,7 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
         .arg(repo("scenarios/corner.toml"))
         .arg("--out")
         .arg(dir.path())
-        .arg("--no-recording")
+        .args(["--no-recording", "--set", "filter.search=off"])
         .assert()
         .success();
     let estimates = std::fs::read_to_string(dir.path().join("estimates.csv")).unwrap();
@@ -34,16 +34,20 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
             .unwrap();
+    // `warnings` is there only when something needs saying.
     let mut keys: Vec<&str> = summary
         .as_object()
         .unwrap()
         .keys()
         .map(String::as_str)
+        .filter(|k| *k != "warnings")
         .collect();
     keys.sort_unstable();
     assert_eq!(
         keys,
         [
+            "ambiguous",
+            "consistency",
             "final",
             "final_error",
             "final_sd",
@@ -54,6 +58,7 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
             "rmse",
             "runtime_s",
             "scene",
+            "search",
             "steps",
             "steps_per_second"
         ]
@@ -154,15 +159,20 @@ fn smooth_writes_smoothed_estimates_and_their_summary() {
         .arg(repo("scenarios/sphere.toml"))
         .arg("--out")
         .arg(dir.path())
-        .args(["--smooth", "--no-recording"])
+        .args(["--smooth", "--no-recording", "--set", "filter.search=off"])
         .assert()
         .success();
     let smoothed = std::fs::read_to_string(dir.path().join("smoothed.csv")).unwrap();
     let estimates = std::fs::read_to_string(dir.path().join("estimates.csv")).unwrap();
     assert_eq!(smoothed.lines().next(), estimates.lines().next());
     assert_eq!(smoothed.lines().count(), estimates.lines().count());
-    // The last row is the same (nothing after it to smooth with); the first is not.
-    assert_eq!(smoothed.lines().last(), estimates.lines().last());
+    // The last row's estimate is the same (nothing after it to smooth with); the first is not.
+    // Its t, states and σ (the first 7 columns) agree; pred and nis are h at the smoothed
+    // estimate and the residual's NIS, not the filter's innovation.
+    let head = |line: Option<&str>| -> Vec<String> {
+        line.unwrap().split(',').take(7).map(String::from).collect()
+    };
+    assert_eq!(head(smoothed.lines().last()), head(estimates.lines().last()));
     assert_ne!(smoothed.lines().nth(1), estimates.lines().nth(1));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())

@@ -619,7 +619,11 @@ fn usage_errors_exit_2_and_help_exits_0() {
 fn a_numerical_failure_exits_1_naming_the_row_and_time() {
     let dir = tempfile::tempdir().unwrap();
     let path = scenario(dir.path(), &[]);
-    let (code, stderr) = run(dir.path(), &path, &["--set", "filter.initial_sd.d=1e200"]);
+    let (code, stderr) = run(
+        dir.path(),
+        &path,
+        &["--set", "filter.initial_sd.d=1e200", "--set", "filter.search=off"],
+    );
     assert_eq!(code, 1, "{stderr}");
     assert!(
         stderr.contains(

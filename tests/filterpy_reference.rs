@@ -14,7 +14,7 @@ use elocate::scenario::Scenario;
 fn estimates_and_standard_deviations_match_filterpy_at_every_row() {
     let scenario = Scenario::load(
         &repo("scenarios/sphere.toml"),
-        &["filter.alpha=1e-3".to_string()],
+        &["filter.alpha=1e-3".to_string(), "filter.search=off".to_string()],
     )
     .unwrap();
     let experiment = load_experiment(&scenario, None).unwrap();
@@ -26,9 +26,9 @@ fn estimates_and_standard_deviations_match_filterpy_at_every_row() {
         .lines()
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();
-    assert_eq!(reference.len(), output.records.len());
+    assert_eq!(reference.len(), output.filter().records.len());
     let mut worst: f64 = 0.0;
-    for (r, row) in output.records.iter().zip(&reference) {
+    for (r, row) in output.filter().records.iter().zip(&reference) {
         assert_eq!(r.t, row[0]);
         for i in 0..3 {
             let difference = elocate::run::state_error(output.scene, i, r.state[i], row[1 + i]);

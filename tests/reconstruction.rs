@@ -9,7 +9,7 @@ use common::{repo, shared};
 use elocate::experiment::Experiment;
 use elocate::output::Summary;
 use elocate::pipeline::load_experiment;
-use elocate::run::{RunOptions, run};
+use elocate::run::{Estimator, RunOptions, run};
 use elocate::scenario::Scenario;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -26,10 +26,9 @@ fn summarise(
 ) -> (Summary, Option<Summary>) {
     let output = run(scenario, experiment, options).expect("run");
     let smoothed = output
-        .smoothed
-        .as_ref()
-        .map(|s| Summary::of(&output, s, 0.0));
-    (Summary::of(&output, &output.records, 0.0), smoothed)
+        .table(Estimator::Smoother)
+        .map(|t| Summary::of(&output, &t.records, 0.0));
+    (Summary::of(&output, &output.filter().records, 0.0), smoothed)
 }
 
 fn final_errors(s: &Summary) -> (f64, f64) {
@@ -44,8 +43,8 @@ fn final_errors(s: &Summary) -> (f64, f64) {
 fn settled_after(scenario: &Scenario, experiment: &Experiment, limit: f64) -> f64 {
     let output = run(scenario, experiment, RunOptions::default()).unwrap();
     let n = output.states();
-    let mut settled = output.records.last().unwrap().t;
-    for r in output.records.iter().rev() {
+    let mut settled = output.filter().records.last().unwrap().t;
+    for r in output.filter().records.iter().rev() {
         if elocate::run::position_error(output.scene, &r.state[..n], &r.truth.unwrap()[..n]) > limit
         {
             break;
@@ -142,7 +141,10 @@ fn fresh_seeds_of_every_scenario() {
 fn the_smoother_improves_the_mean_error() {
     let scenario = load("scenarios/sphere.toml", &[]);
     let experiment = load_experiment(&scenario, None).unwrap();
-    let (filtered, smoothed) = summarise(&scenario, &experiment, RunOptions { smooth: true });
+    let (filtered, smoothed) = summarise(&scenario, &experiment, RunOptions {
+            smooth: true,
+            ..RunOptions::default()
+        });
     let (f, s) = (filtered.truth.unwrap(), smoothed.unwrap().truth.unwrap());
     eprintln!(
         "sphere: mean centre error filtered {:.2} mm, smoothed {:.2} mm",

@@ -59,7 +59,7 @@ fn rows(chunks: &[Chunk]) -> usize {
 #[test]
 fn every_series_has_one_value_per_row_on_the_time_timeline() {
     let output = corner_run();
-    let n = output.records.len();
+    let n = output.filter().records.len();
     let (temporal, statics) = recorded(&output);
     for state in ["dx", "dy", "theta_c", "d", "theta", "a"] {
         for part in ["estimate", "upper", "lower", "truth"] {
@@ -82,7 +82,7 @@ fn every_series_has_one_value_per_row_on_the_time_timeline() {
     }
     assert_eq!(rows(&temporal["/nis/value"]), n);
     // Projection events: one point per row that projected; the χ² bounds are two-point lines.
-    let events = output.records.iter().filter(|r| r.projections > 0).count();
+    let events = output.filter().records.iter().filter(|r| r.projections > 0).count();
     assert!(events > 0);
     assert_eq!(rows(&temporal["/filter/projections"]), events);
     assert_eq!(rows(&temporal["/nis/lower95"]), 2);
@@ -117,8 +117,8 @@ fn recorded_values_are_the_run_records() {
     let predicted = scalars(&temporal["/currents/i2/predicted"]);
     let nis = scalars(&temporal["/nis/value"]);
     let truth = scalars(&temporal["/state/theta_c/truth"]);
-    for k in [0, 1000, output.records.len() - 1] {
-        let r = &output.records[k];
+    for k in [0, 1000, output.filter().records.len() - 1] {
+        let r = &output.filter().records[k];
         assert_eq!(d[k], r.state[3]);
         assert_eq!(upper[k], r.state[3] + r.sd[3]);
         assert_eq!(predicted[k], r.predicted[1]);

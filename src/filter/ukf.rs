@@ -33,6 +33,8 @@ pub struct Innovation<const M: usize> {
     pub covariance: SMatrix<f64, M, M>,
     /// Normalised innovation squared; `None` for a missing measurement.
     pub nis: Option<f64>,
+    /// log N(z; ẑ, S) = −½ (NIS + log det S + M log 2π); `None` for a missing measurement.
+    pub log_likelihood: Option<f64>,
 }
 
 /// The result of a prediction, kept for the smoother: x̄_{k+1}, P̄_{k+1} and the cross-covariance
@@ -144,7 +146,9 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     }
 
     /// The lower Cholesky factor of P. A P that is not positive definite is symmetrised and given
-    /// growing diagonal jitter (10⁻¹² to 10⁻¹ of its mean variance); the repaired P replaces it.
+    /// growing diagonal jitter, each entry scaled by its own variance (10⁻¹² to 10⁻¹ of P_ii), so
+    /// that states of mixed units (var a ≈ 10⁻⁸ m² beside var θ ≈ 10⁻² rad²) are each repaired at
+    /// their own scale; the repaired P replaces it.
     fn factor(&mut self, which: &'static str) -> Result<SMatrix<f64, N, N>, FilterError> {
         if !all_finite(&self.p) {
             return Err(FilterError::CovarianceNotFinite(which));
@@ -154,12 +158,16 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         }
         let mut symmetric = self.p;
         symmetrize(&mut symmetric);
-        let scale = (symmetric.trace() / N as f64).abs().max(f64::MIN_POSITIVE);
-        let mut jitter = 1e-12 * scale;
+        let mean_scale = (symmetric.trace() / N as f64).abs().max(f64::MIN_POSITIVE);
+        let scales = SVector::<f64, N>::from_fn(|i, _| {
+            let v = symmetric[(i, i)].abs();
+            if v > 0.0 { v } else { mean_scale }
+        });
+        let mut jitter = 1e-12;
         for _ in 0..12 {
             let mut trial = symmetric;
             for i in 0..N {
-                trial[(i, i)] += jitter;
+                trial[(i, i)] += jitter * scales[i];
             }
             if let Some(cholesky) = trial.cholesky() {
                 self.p = trial;
@@ -285,6 +293,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
             predicted: zhat,
             covariance: s,
             nis: None,
+            log_likelihood: None,
         })
     }
 
@@ -306,13 +315,14 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         let innovation = z - zhat;
         let nis = innovation.dot(&cholesky.solve(&innovation));
         let mut x = self.x + gain * innovation;
+        if system.project(&mut x) {
+            self.projections += 1;
+        }
+        // Wrap last: the projection keeps θ's branch, so it may leave (−π, π].
         for i in 0..N {
             if system.is_angle(i) {
                 x[i] = wrap_angle(x[i]);
             }
-        }
-        if system.project(&mut x) {
-            self.projections += 1;
         }
         let mut p = self.p - gain * s * gain.transpose();
         symmetrize(&mut p);
@@ -322,14 +332,22 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         self.x = x;
         self.p = p;
         self.keep_sigma_points_inside(system);
+        // log det S = 2 Σ log L_ii of its Cholesky factor.
+        let log_det: f64 = cholesky.l().diagonal().iter().map(|v| 2.0 * v.ln()).sum();
+        let log_likelihood = -0.5 * (nis + log_det + M as f64 * (2.0 * std::f64::consts::PI).ln());
         Ok(Innovation {
             predicted: zhat,
             covariance: s,
             nis: Some(nis),
+            log_likelihood: Some(log_likelihood),
         })
     }
 
-    /// Time update with control u over Δt: x̄ = Σ Wm f(proj(χ_i)), P̄ = Σ Wc (·)(·)ᵀ + diag(q²) Δt.
+    /// Time update with control u over Δt (SPEC §4): the sigma points of the posterior go through
+    /// f as they are, unprojected (projecting them would collapse the spread of the states that f
+    /// leaves unchanged, and bias their means); x̄ = Σ Wm f(χ_i), P̄ = Σ Wc (·)(·)ᵀ + diag(q²) Δt.
+    /// The returned [`Prediction`] is exactly the prior the next update starts from: x̄ after the
+    /// small-α shift and P̄ after any repair, so the smoother sees what the filter used.
     pub fn predict<S: System<N, M>>(
         &mut self,
         system: &S,
@@ -339,15 +357,13 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     ) -> Result<Prediction<N>, FilterError> {
         let l = self.factor("posterior")?;
         let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
-        let propagate = |ukf: &mut Self, x: &SVector<f64, N>| {
-            system.propagate(&ukf.projected(system, x), control, dt)
-        };
-        let x0 = propagate(self, &sigma.center);
+        let propagate = |x: &SVector<f64, N>| system.propagate(x, control, dt);
+        let x0 = propagate(&sigma.center);
         let mut xp = SMatrix::<f64, N, N>::zeros();
         let mut xm = SMatrix::<f64, N, N>::zeros();
         for i in 0..N {
-            xp.set_column(i, &propagate(self, &sigma.plus.column(i).into_owned()));
-            xm.set_column(i, &propagate(self, &sigma.minus.column(i).into_owned()));
+            xp.set_column(i, &propagate(&sigma.plus.column(i).into_owned()));
+            xm.set_column(i, &propagate(&sigma.minus.column(i).into_owned()));
         }
         let w = self.weights;
         let angle = |i| system.is_angle(i);
@@ -361,13 +377,15 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         if !all_finite(&x_pred) || !all_finite(&p_pred) {
             return Err(FilterError::NonFinite("prediction"));
         }
+        // D = Σ Wc (χ_i − x)(f(χ_i) − x̄)ᵀ; unchanged by a shift of x̄, since Σ_i ±γL_i = 0.
         let cross = sigma.offsets * (dp - dm).transpose() * w.wi;
         self.x = x_pred;
         self.p = p_pred;
         self.keep_sigma_points_inside(system);
+        self.factor("predicted")?;
         Ok(Prediction {
-            x: x_pred,
-            p: p_pred,
+            x: self.x,
+            p: self.p,
             cross,
         })
     }

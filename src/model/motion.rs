@@ -48,10 +48,21 @@ pub fn unicycle_step(pose: &Pose, v: f64, omega: f64, dt: f64) -> Pose {
 }
 
 /// Euler step of the sphere state (SPEC §3, CCW bearing):
-/// d⁺ = d − V cos θ Δt; θ⁺ = θ + (V sin θ / d − ω) Δt; a⁺ = a.
-pub fn sphere_euler_step(d: f64, theta: f64, v: f64, omega: f64, dt: f64) -> (f64, f64) {
+/// d⁺ = d − V cos θ Δt; θ⁺ = θ + (V sin θ / max(d, d_min) − ω) Δt; a⁺ = a. The guard `min_distance`
+/// (d_min) keeps the bearing rate finite for a d at or below zero.
+pub fn sphere_euler_step(
+    d: f64,
+    theta: f64,
+    v: f64,
+    omega: f64,
+    dt: f64,
+    min_distance: f64,
+) -> (f64, f64) {
     let (sin, cos) = theta.sin_cos();
-    (d - v * cos * dt, theta + (v * sin / d - omega) * dt)
+    (
+        d - v * cos * dt,
+        theta + (v * sin / d.max(min_distance) - omega) * dt,
+    )
 }
 
 /// Euler step of the wall state (SPEC §3): dx⁺ = dx − V cos θc Δt; dy⁺ = dy − V sin θc Δt;

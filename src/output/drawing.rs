@@ -116,6 +116,7 @@ pub fn corner_frame_pose(state: &[f64]) -> Pose {
 pub fn world_poses(output: &RunOutput, truth: bool) -> Vec<Pose> {
     match output.scene {
         SceneKind::Corner => output
+            .filter()
             .records
             .iter()
             .map(|r| {
@@ -126,7 +127,7 @@ pub fn world_poses(output: &RunOutput, truth: bool) -> Vec<Pose> {
                 })
             })
             .collect(),
-        SceneKind::Sphere | SceneKind::Cube => dead_reckoned_poses(&output.records),
+        SceneKind::Sphere | SceneKind::Cube => dead_reckoned_poses(&output.filter().records),
     }
 }
 

@@ -6,7 +6,7 @@
 
 use super::drawing::{self, Point};
 use crate::error::Error;
-use crate::run::{RunOutput, StepRecord};
+use crate::run::{Estimator, RunOutput, StepRecord};
 use crate::scene::SceneKind;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -15,6 +15,8 @@ const ESTIMATE: RGBColor = RGBColor(31, 119, 180);
 const BAND: RGBColor = RGBColor(158, 202, 225);
 const TRUTH: RGBColor = RGBColor(214, 39, 40);
 const GREY: RGBColor = RGBColor(110, 110, 110);
+const SMOOTHED: RGBColor = RGBColor(44, 160, 44);
+const REFINED: RGBColor = RGBColor(148, 103, 189);
 
 fn failed(e: impl std::fmt::Display) -> Error {
     Error::Output(format!("figure: {e}"))
@@ -112,7 +114,7 @@ fn state_figure(output: &RunOutput, states: &[usize], title: &str) -> Result<Str
         root.fill(&WHITE).map_err(failed)?;
         let root = root.titled(title, ("sans-serif", 20)).map_err(failed)?;
         let panels = root.split_evenly((states.len(), 1));
-        let records = &thinned(&output.records);
+        let records = &thinned(&output.filter().records);
         for (panel, &i) in panels.iter().zip(states) {
             let mut lines = vec![
                 (
@@ -140,6 +142,21 @@ fn state_figure(output: &RunOutput, states: &[usize], title: &str) -> Result<Str
                         .collect(),
                 ),
             ];
+            // The smoother's and the refinement's estimates beside the filter's.
+            for table in output.tables.iter().skip(1).filter(|t| t.estimator.dense()) {
+                let (label, color) = match table.estimator {
+                    Estimator::Smoother => ("smoothed", SMOOTHED),
+                    _ => ("refined", REFINED),
+                };
+                lines.push((
+                    label,
+                    color,
+                    thinned(&table.records)
+                        .iter()
+                        .map(|r| (r.t, r.state[i]))
+                        .collect(),
+                ));
+            }
             if records.first().is_some_and(|r| r.truth.is_some()) {
                 lines.push((
                     "truth",
@@ -167,7 +184,7 @@ fn current_figure(output: &RunOutput) -> Result<String, Error> {
         let root = root
             .titled("Currents (A): measured and predicted", ("sans-serif", 20))
             .map_err(failed)?;
-        let records = &thinned(&output.records);
+        let records = &thinned(&output.filter().records);
         for (k, panel) in root.split_evenly((m, 1)).iter().enumerate() {
             let lines = vec![
                 (
@@ -211,7 +228,7 @@ fn circle(center: nalgebra::Vector2<f64>, radius: f64) -> Vec<(f64, f64)> {
 fn scene_figure(output: &RunOutput) -> Result<String, Error> {
     let scene = output.scene;
     let n = output.states();
-    let records = &output.records;
+    let records = &output.filter().records;
     let instants: Vec<usize> = (0..6).map(|i| i * (records.len() - 1) / 5).collect();
     let world = drawing::world_poses(output, false);
     // One square view for all six panels, big enough for the probe and every object position.

@@ -10,7 +10,7 @@
 
 use super::drawing::{self, Point};
 use crate::error::Error;
-use crate::run::RunOutput;
+use crate::run::{Estimator, RunOutput};
 use crate::scene::SceneKind;
 use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
@@ -33,6 +33,17 @@ const TRUTH: u32 = 0xd62728ff;
 const MEASURED: u32 = 0x7f7f7fff;
 const PROBE: u32 = 0x333333ff;
 const EMITTER: u32 = 0xff7f0eff;
+
+/// The colour of a table other than the filter's: the smoother green, the refinement purple, the
+/// bank's other hypotheses a faded blue.
+fn other_color(estimator: Estimator) -> u32 {
+    match estimator {
+        Estimator::Filter => ESTIMATE,
+        Estimator::Smoother => 0x2ca02cff,
+        Estimator::Refinement => 0x9467bdff,
+        Estimator::Hypothesis(_) => 0x1f77b455,
+    }
+}
 
 /// A point as Rerun's 2D views should show it: (x, −y), since they draw +y downwards.
 fn screen(p: Point) -> Point {
@@ -155,7 +166,7 @@ fn series(
 
 /// Logs a run into `rec` (any sink: file, memory).
 pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
-    let records = &output.records;
+    let records = &output.filter().records;
     let n = output.states();
     let times = TimeColumn::new_duration_secs("time", records.iter().map(|r| r.t));
     let has_truth = records.first().is_some_and(|r| r.truth.is_some());
@@ -201,6 +212,22 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
                     .iter()
                     .map(|r| r.truth.map_or(0.0, |t| t[i]))
                     .collect(),
+            )?;
+        }
+    }
+    // The other estimators' full-rate tables (smoother, refinement) beside the filter's.
+    for table in output.tables.iter().skip(1).filter(|t| t.estimator.dense()) {
+        let label = table.estimator.label();
+        let table_times = TimeColumn::new_duration_secs("time", table.records.iter().map(|r| r.t));
+        for (i, name) in output.state_names.iter().enumerate() {
+            series(
+                rec,
+                &format!("state/{name}/{label}"),
+                &format!("{name} ({label})"),
+                other_color(table.estimator),
+                1.5,
+                &table_times,
+                table.records.iter().map(|r| r.state[i]).collect(),
             )?;
         }
     }
@@ -366,7 +393,7 @@ fn log_scene(
     has_truth: bool,
 ) -> Result<(), Error> {
     let scene = output.scene;
-    let records = &output.records;
+    let records = &output.filter().records;
     // The probe: its body as a line along the axis, its electrodes as labelled points.
     let (xmin, xmax) = output
         .electrodes
@@ -428,6 +455,31 @@ fn log_scene(
         })
         .collect();
     circles_over_time(rec, "sensor/object/estimate", &estimate, circles, &times)?;
+    // The bank's other surviving hypotheses, faded, and the refined object.
+    for table in output.tables.iter().skip(1) {
+        let (path, rows): (String, Vec<&crate::run::StepRecord>) = match table.estimator {
+            Estimator::Hypothesis(_) => (
+                format!("sensor/hypotheses/{}", table.estimator.label()),
+                table.records.iter().collect(),
+            ),
+            Estimator::Refinement => (
+                "sensor/object/refined".into(),
+                frames.iter().map(|&k| &table.records[k]).collect(),
+            ),
+            _ => continue,
+        };
+        let style = Style {
+            color: other_color(table.estimator),
+            line: 0.001,
+            label: None,
+        };
+        let circles = rows
+            .iter()
+            .map(|r| (screen(drawing::as_point(center(&r.state))), radius(&r.state)))
+            .collect();
+        let table_times = TimeColumn::new_duration_secs("time", rows.iter().map(|r| r.t));
+        circles_over_time(rec, &path, &style, circles, &table_times)?;
+    }
     let ellipses = frames
         .iter()
         .map(|&k| {

@@ -2,7 +2,8 @@
 //! `runtime_s`, `steps_per_second`, and with truth `final_error`, `rmse`,
 //! `position_error_final`, `position_error_mean`; a cube adds `a_over_side`.
 
-use crate::run::{RunOutput, StepRecord, position_error, state_error};
+use super::drawing::chi_square_95;
+use crate::run::{Estimator, RunOutput, StepRecord, position_error, state_error};
 use serde_json::{Map, Value, json};
 
 /// The figures of a run, as reported in `summary.json` and in sweep tables.
@@ -28,6 +29,127 @@ pub struct Summary {
     pub a_over_side: Option<f64>,
     /// Truth figures, when the CSV had truth.
     pub truth: Option<TruthSummary>,
+    /// NIS (and, with truth, NEES) against their χ² bounds.
+    pub consistency: Consistency,
+}
+
+/// How well an estimator's stated uncertainty fits: the mean NIS and the fraction of rows outside
+/// the two-sided 95 % χ²(m) bounds, and with truth the same for the NEES against χ²(n).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Consistency {
+    /// Mean NIS over the measured rows (the filter's innovation NIS; the residual's for others).
+    pub nis_mean: f64,
+    /// Fraction of measured rows whose NIS lies outside the 95 % χ²(m) interval.
+    pub nis_outside95: f64,
+    /// Mean NEES over the rows, with truth.
+    pub nees_mean: Option<f64>,
+    /// Fraction of rows whose NEES lies outside the 95 % χ²(n) interval, with truth.
+    pub nees_outside95: Option<f64>,
+    /// Mean NIS over the second half of the rows, once the first estimate is forgotten.
+    pub settled_nis_mean: f64,
+    /// Fraction of those rows outside the NIS bounds.
+    pub settled_nis_outside95: f64,
+    /// Mean NEES over the second half of the rows, with truth.
+    pub settled_nees_mean: Option<f64>,
+}
+
+impl Consistency {
+    /// The figures of `records` for m receivers and n states.
+    pub fn of(records: &[StepRecord], m: usize, n: usize) -> Self {
+        let (nis_lo, nis_hi) = chi_square_95(m);
+        let (nees_lo, nees_hi) = chi_square_95(n);
+        let stats = |values: Vec<f64>, lo: f64, hi: f64| {
+            if values.is_empty() {
+                return None;
+            }
+            let count = values.len() as f64;
+            let outside = values.iter().filter(|v| **v < lo || **v > hi).count() as f64;
+            Some((values.iter().sum::<f64>() / count, outside / count))
+        };
+        let nis = stats(records.iter().filter_map(|r| r.nis).collect(), nis_lo, nis_hi);
+        let nees = stats(records.iter().filter_map(|r| r.nees).collect(), nees_lo, nees_hi);
+        let settled = &records[records.len() / 2..];
+        let settled_nis = stats(settled.iter().filter_map(|r| r.nis).collect(), nis_lo, nis_hi);
+        let settled_nees =
+            stats(settled.iter().filter_map(|r| r.nees).collect(), nees_lo, nees_hi);
+        Self {
+            nis_mean: nis.map_or(0.0, |v| v.0),
+            nis_outside95: nis.map_or(0.0, |v| v.1),
+            nees_mean: nees.map(|v| v.0),
+            nees_outside95: nees.map(|v| v.1),
+            settled_nis_mean: settled_nis.map_or(0.0, |v| v.0),
+            settled_nis_outside95: settled_nis.map_or(0.0, |v| v.1),
+            settled_nees_mean: settled_nees.map(|v| v.0),
+        }
+    }
+
+    /// What is wrong with the uncertainty of `estimator`, and what to change, if anything is.
+    /// The filter and the smoother are judged on the second half of the record, after the first
+    /// estimate's transient: a mean NIS above 1.5 m with more than 10 % of rows outside the 95 %
+    /// bounds, or a mean NEES above 2 n. The refinement is judged on every row.
+    pub fn warnings(&self, estimator: Estimator, m: usize, n: usize) -> Vec<String> {
+        let mut warnings = Vec::new();
+        let (m_f, n_f) = (m as f64, n as f64);
+        let nis_high = self.settled_nis_mean > 1.5 * m_f && self.settled_nis_outside95 > 0.10;
+        let nees_high = match estimator {
+            Estimator::Refinement => self.nees_mean.is_some_and(|v| v > 2.0 * n_f),
+            _ => self.settled_nees_mean.is_some_and(|v| v > 2.0 * n_f),
+        };
+        match estimator {
+            Estimator::Filter | Estimator::Smoother => {
+                let label = estimator.label();
+                if nis_high {
+                    warnings.push(format!(
+                        "{label}: mean NIS {:.2} over the second half for m = {m}, {:.0} % of rows outside the 95 % bounds: the filter is overconfident or the model does not fit; raise filter.measurement_sd or filter.process_sd, or try a larger model.multipole_order",
+                        self.settled_nis_mean,
+                        100.0 * self.settled_nis_outside95
+                    ));
+                }
+                if nees_high {
+                    warnings.push(format!(
+                        "{label}: mean NEES {:.2} over the second half for n = {n}: its σ is smaller than its error; raise filter.process_sd or filter.initial_sd",
+                        self.settled_nees_mean.unwrap_or_default()
+                    ));
+                }
+            }
+            Estimator::Refinement => {
+                if self.nis_mean > 1.5 * m_f {
+                    warnings.push(format!(
+                        "refined: mean residual NIS {:.2} for m = {m}: the static world does not explain the record; the world moved, the motion was not as recorded, or filter.measurement_sd is too small",
+                        self.nis_mean
+                    ));
+                }
+                if nees_high {
+                    warnings.push(format!(
+                        "refined: mean NEES {:.2} for n = {n}: the fit's σ is smaller than its error",
+                        self.nees_mean.unwrap_or_default()
+                    ));
+                }
+            }
+            Estimator::Hypothesis(_) => {}
+        }
+        warnings
+    }
+
+    /// The JSON object of the figures.
+    pub fn to_json(&self) -> Value {
+        let mut object = Map::new();
+        object.insert("nis_mean".into(), json!(self.nis_mean));
+        object.insert("nis_outside95".into(), json!(self.nis_outside95));
+        if let (Some(mean), Some(outside)) = (self.nees_mean, self.nees_outside95) {
+            object.insert("nees_mean".into(), json!(mean));
+            object.insert("nees_outside95".into(), json!(outside));
+        }
+        object.insert("settled_nis_mean".into(), json!(self.settled_nis_mean));
+        object.insert(
+            "settled_nis_outside95".into(),
+            json!(self.settled_nis_outside95),
+        );
+        if let Some(mean) = self.settled_nees_mean {
+            object.insert("settled_nees_mean".into(), json!(mean));
+        }
+        Value::Object(object)
+    }
 }
 
 /// Accuracy against the truth columns.
@@ -95,6 +217,7 @@ impl Summary {
             projections: output.projections,
             runtime_s,
             truth,
+            consistency: Consistency::of(records, output.receivers, n),
         }
     }
 
@@ -131,6 +254,7 @@ impl Summary {
         if let Some(ratio) = self.a_over_side {
             object.insert("a_over_side".into(), json!(ratio));
         }
+        object.insert("consistency".into(), self.consistency.to_json());
         if let Some(truth) = &self.truth {
             object.insert("final_error".into(), self.table(&truth.final_error));
             object.insert("rmse".into(), self.table(&truth.rmse));
@@ -145,4 +269,114 @@ impl Summary {
         }
         Value::Object(object)
     }
+}
+
+/// The whole `summary.json` of a run: the filter's summary at the top level, a block per other
+/// full-rate estimator (`smoothed`, `refined`), the refinement's fit, the Cramér–Rao bound, the
+/// bank's hypotheses and verdict, and every warning. Returns it with the warnings.
+pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
+    let n = output.states();
+    let m = output.receivers;
+    let filter = Summary::of(output, &output.filter().records, runtime_s);
+    let mut warnings = filter.consistency.warnings(Estimator::Filter, m, n);
+    let mut json = filter.to_json();
+    let Some(object) = json.as_object_mut() else {
+        return (json, warnings);
+    };
+    let states = |values: &[f64]| filter.table(values);
+    for table in output.tables.iter().skip(1).filter(|t| t.estimator.dense()) {
+        let summary = Summary::of(output, &table.records, runtime_s);
+        warnings.extend(summary.consistency.warnings(table.estimator, m, n));
+        let mut block = summary.to_json();
+        if let (Some(block), Estimator::Refinement, Some(fit)) = (
+            block.as_object_mut(),
+            table.estimator,
+            output.refinement.as_ref(),
+        ) {
+            for key in ["scene", "steps", "projections", "runtime_s", "steps_per_second", "nis_mean"] {
+                block.remove(key);
+            }
+            block.insert("initial".into(), states(&fit.initial));
+            block.insert("initial_sd".into(), states(&fit.initial_sd));
+            block.insert("iterations".into(), json!(fit.iterations));
+            block.insert("converged".into(), json!(fit.converged));
+            block.insert("cost".into(), json!(fit.cost));
+            block.insert(
+                "residual_nis_mean".into(),
+                json!(summary.consistency.nis_mean),
+            );
+        }
+        object.insert(table.estimator.label(), block);
+    }
+    if let Some(crlb) = &output.crlb {
+        object.insert(
+            "crlb".into(),
+            json!({ "position": crlb.position, "states": states(&crlb.states), "at": crlb.at }),
+        );
+    }
+    match &output.search {
+        None => {
+            object.insert("search".into(), json!("off"));
+            object.insert("ambiguous".into(), json!(false));
+        }
+        Some(search) => {
+            object.insert("search".into(), json!("bank"));
+            let hypotheses: Vec<Value> = search
+                .hypotheses
+                .iter()
+                .map(|h| {
+                    let mut entry = Map::new();
+                    entry.insert("origin".into(), json!(h.origin.name()));
+                    entry.insert("initial".into(), states(&h.initial));
+                    entry.insert("final".into(), states(&h.final_state));
+                    entry.insert("log_likelihood".into(), json!(h.log_likelihood));
+                    entry.insert("nis_mean".into(), json!(h.nis_mean));
+                    if let Some(t) = h.pruned_at {
+                        entry.insert("pruned_at".into(), json!(t));
+                    }
+                    if let Some(failure) = &h.failure {
+                        entry.insert("failure".into(), json!(failure));
+                    }
+                    Value::Object(entry)
+                })
+                .collect();
+            object.insert("hypotheses".into(), Value::Array(hypotheses));
+            object.insert("ambiguous".into(), json!(search.ambiguous));
+            if let Some((index, distance, deficit)) = search.runner_up {
+                object.insert(
+                    "runner_up".into(),
+                    json!({ "index": index, "distance": distance, "log_likelihood_deficit": deficit }),
+                );
+            }
+            if let Some(reason) = ambiguity_reason(output) {
+                warnings.push(reason);
+            }
+        }
+    }
+    if !warnings.is_empty() {
+        object.insert("warnings".into(), json!(warnings));
+    }
+    (json, warnings)
+}
+
+/// Why the result is ambiguous, in words, if it is.
+pub fn ambiguity_reason(output: &RunOutput) -> Option<String> {
+    let search = output.search.as_ref()?;
+    let (index, distance, deficit) = search.runner_up?;
+    search.ambiguous.then(|| {
+        let other = &search.hypotheses[index];
+        format!(
+            "ambiguous: hypothesis {} (from the {} start) lies {:.1} mm from the best and only {:.2} nats behind (a likelihood ratio of {:.1}, below 20): the record cannot tell them apart{}",
+            index + 1,
+            other.origin.name(),
+            distance * 1e3,
+            deficit,
+            deficit.exp(),
+            if other.origin == crate::bank::Origin::Mirror {
+                "; a mirror image about the probe's axis, which a symmetric probe cannot resolve (lateral electrodes or walls would)"
+            } else {
+                ""
+            }
+        )
+    })
 }

@@ -73,7 +73,8 @@ pub enum MeasurementSdFile {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FilterFile {
-    pub initial: StateTable,
+    #[serde(default)]
+    pub initial: Option<StateTable>,
     pub initial_sd: StateTable,
     pub process_sd: StateTable,
     pub measurement_sd: Spanned<MeasurementSdFile>,
@@ -83,6 +84,17 @@ pub struct FilterFile {
     pub beta: Option<Spanned<f64>>,
     #[serde(default)]
     pub kappa: Option<Spanned<f64>>,
+    #[serde(default)]
+    pub search: Option<Spanned<SearchFile>>,
+    #[serde(default)]
+    pub bank_size: Option<Spanned<i64>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SearchFile {
+    Bank,
+    Off,
 }
 
 #[derive(Debug, Deserialize)]

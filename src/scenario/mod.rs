@@ -29,11 +29,33 @@ pub const CUBE_EQUIVALENT_INSULATING: f64 = 0.6389;
 /// The same for a perfectly conducting cube: a = 0.6619 L.
 pub const CUBE_EQUIVALENT_CONDUCTING: f64 = 0.6619;
 
+/// Default number of filters in the bank of hypotheses.
+pub const DEFAULT_BANK_SIZE: usize = 8;
+/// Most filters in the bank.
+pub const MAX_BANK_SIZE: usize = 64;
+
+/// How the filter finds its first estimate (SPEC §8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    /// A bank of `size` filters scored by the whole record's log-likelihood.
+    Bank {
+        /// Filters run side by side: the scenario's initial, its mirror, and grid cells.
+        size: usize,
+    },
+    /// The single filter from `initial` (the paper's method).
+    Off,
+}
+
 /// The filter's settings (SPEC §4), states in the scene's order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FilterSettings {
-    /// Initial estimate x₀.
+    /// Initial estimate x₀. Without an object initial (`object_initial` false) its object
+    /// states hold a placeholder (d = 1 m ahead, a = 1 cm) that only the bank's grid replaces.
     pub initial: Vec<f64>,
+    /// Whether the scenario gave the object's initial estimate.
+    pub object_initial: bool,
+    /// How the first estimate is found.
+    pub search: Search,
     /// Initial standard deviations (P₀ = diag(sd²)).
     pub initial_sd: Vec<f64>,
     /// Process noise q per √s (Q_k = diag(q²) Δt_k).
@@ -271,7 +293,31 @@ impl Validator<'_> {
 
         let names = scene.state_names();
         let f = &raw.filter;
-        let initial = self.states(&f.initial, names, "filter.initial", true)?;
+        let search = match &f.search {
+            Some(s) if *s.get_ref() == file::SearchFile::Off => {
+                if let Some(size) = &f.bank_size {
+                    return Err(self.err(size.span(), "filter.bank_size needs filter.search = \"bank\""));
+                }
+                Search::Off
+            }
+            _ => {
+                let size = match &f.bank_size {
+                    None => DEFAULT_BANK_SIZE,
+                    Some(size) => {
+                        let v = *size.get_ref();
+                        if !(1..=MAX_BANK_SIZE as i64).contains(&v) {
+                            return Err(self.err(
+                                size.span(),
+                                format!("filter.bank_size must be between 1 and {MAX_BANK_SIZE}, got {v}"),
+                            ));
+                        }
+                        v as usize
+                    }
+                };
+                Search::Bank { size }
+            }
+        };
+        let (initial, object_initial) = self.initial(scene, f, search)?;
         let initial_sd = self.states(&f.initial_sd, names, "filter.initial_sd", true)?;
         self.all_positive(&f.initial_sd, "filter.initial_sd")?;
         let process_sd = self.states(&f.process_sd, names, "filter.process_sd", true)?;
@@ -295,7 +341,7 @@ impl Validator<'_> {
             .unwrap_or(0.0);
         let n = names.len() as f64;
         if alpha * alpha * (n + kappa) <= 0.0 {
-            let span = f.kappa.as_ref().map_or(f.initial.span(), Spanned::span);
+            let span = f.kappa.as_ref().map_or(f.initial_sd.span(), Spanned::span);
             return Err(self.err(
                 span,
                 format!("filter.kappa must make α²(n + κ) positive (n = {n})"),
@@ -307,7 +353,9 @@ impl Validator<'_> {
                 self.physical_state(scene, &electrodes, state)
                     .map_err(|rule| self.err(table.span(), format!("{what}: {rule}")))
             };
-        check_state(&f.initial, &initial, "filter.initial")?;
+        if object_initial && let Some(table) = &f.initial {
+            check_state(table, &initial, "filter.initial")?;
+        }
 
         let truth = match &raw.truth {
             None => None,
@@ -324,6 +372,16 @@ impl Validator<'_> {
                     && state[2].is_nan()
                 {
                     state[2] = a;
+                }
+                if let Some(i) = state.iter().position(|v| v.is_nan()) {
+                    return Err(self.err(
+                        t.initial.span(),
+                        format!(
+                            "truth.initial: missing state `{}`; this scene's states are {}",
+                            names[i],
+                            names.join(", ")
+                        ),
+                    ));
                 }
                 check_state(&t.initial, &state, "truth.initial")?;
                 Some(state)
@@ -351,6 +409,8 @@ impl Validator<'_> {
             multipole_order,
             filter: FilterSettings {
                 initial,
+                object_initial,
+                search,
                 initial_sd,
                 process_sd,
                 measurement_sd,
@@ -405,7 +465,8 @@ impl Validator<'_> {
     }
 
     /// The values of a state table in state order; every state must be present (unless
-    /// `require_all` is false, when a missing `a` is NaN) and no other key.
+    /// `require_all` is false, when a missing one is NaN, for the caller to rule on) and no
+    /// other key.
     fn states(
         &self,
         table: &StateTable,
@@ -430,7 +491,7 @@ impl Validator<'_> {
             .iter()
             .map(|name| match table.get_ref().get(*name) {
                 Some(v) => Ok(*v.get_ref()),
-                None if !require_all && *name == "a" => Ok(f64::NAN),
+                None if !require_all => Ok(f64::NAN),
                 None => Err(self.err(
                     table.span(),
                     format!(
@@ -440,6 +501,74 @@ impl Validator<'_> {
                 )),
             })
             .collect()
+    }
+
+    /// `filter.initial`: the walls of a corner are required; the object's states (d, θ, a) are
+    /// all given or, under the bank, all left out (a placeholder fills them).
+    fn initial(
+        &self,
+        scene: SceneKind,
+        f: &file::FilterFile,
+        search: Search,
+    ) -> Result<(Vec<f64>, bool), InputError> {
+        let names = scene.state_names();
+        let o = scene.sphere_offset();
+        let object = &names[o..o + 3];
+        let given: Vec<&str> = f.initial.as_ref().map_or_else(Vec::new, |t| {
+            names
+                .iter()
+                .copied()
+                .filter(|n| t.get_ref().contains_key(*n))
+                .collect()
+        });
+        let missing = |states: &[&str]| -> Vec<String> {
+            states
+                .iter()
+                .filter(|n| !given.contains(n))
+                .map(|n| format!("`{n}`"))
+                .collect()
+        };
+        let named = |states: &[String]| {
+            let noun = if states.len() == 1 { "state" } else { "states" };
+            format!("{noun} {}", states.join(", "))
+        };
+        let span = f
+            .initial
+            .as_ref()
+            .map_or_else(|| f.initial_sd.span(), Spanned::span);
+        let walls_missing = missing(&names[..o]);
+        if !walls_missing.is_empty() {
+            return Err(self.err(
+                span,
+                format!(
+                    "filter.initial: missing {}; the walls always need their first estimate",
+                    named(&walls_missing)
+                ),
+            ));
+        }
+        let object_missing = missing(object);
+        let object_initial = object_missing.is_empty();
+        if !object_initial && (object_missing.len() < 3 || search == Search::Off) {
+            let why = if search == Search::Off {
+                "filter.search = \"off\" needs the whole first estimate"
+            } else {
+                "give all of d, theta and a, or none of them to let the bank find the object"
+            };
+            return Err(self.err(
+                span,
+                format!("filter.initial: missing {}; {why}", named(&object_missing)),
+            ));
+        }
+        let mut values = match &f.initial {
+            Some(table) => self.states(table, names, "filter.initial", false)?,
+            None => vec![f64::NAN; names.len()],
+        };
+        if !object_initial {
+            values[o] = 1.0;
+            values[o + 1] = 0.0;
+            values[o + 2] = 0.01;
+        }
+        Ok((values, object_initial))
     }
 
     fn all_positive(&self, table: &StateTable, what: &str) -> Result<(), InputError> {

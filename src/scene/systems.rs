@@ -2,11 +2,12 @@
 //! has the state (d, θ, a); [`CornerSystem`] has (dx, dy, θc, d, θ, a). Both use the Euler
 //! process model of SPEC §3 and the measurement model of SPEC §2.
 
-use super::domain::{probe_reach, project_sphere, project_walls};
+use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls};
 use crate::filter::System;
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
-use crate::model::{Corner, MeasurementModel, Sphere};
-use nalgebra::SVector;
+use crate::model::{Corner, MeasurementModel, Pose, Sphere, wrap_angle};
+use crate::world::{StaticWorld, polar_at};
+use nalgebra::{Rotation2, SVector, Vector2};
 
 /// The control of a row: forward speed V (m/s) and yaw rate ω (rad/s, > 0 turns left).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,7 +38,7 @@ impl<const M: usize> System<3, M> for SphereSystem<M> {
     type Control = Control;
 
     fn propagate(&self, x: &SVector<f64, 3>, u: &Control, dt: f64) -> SVector<f64, 3> {
-        let (d, theta) = sphere_euler_step(x[0], x[1], u.v, u.omega, dt);
+        let (d, theta) = sphere_euler_step(x[0], x[1], u.v, u.omega, dt, MIN_DISTANCE);
         SVector::<f64, 3>::new(d, theta, x[2])
     }
 
@@ -79,7 +80,7 @@ impl<const M: usize> System<6, M> for CornerSystem<M> {
 
     fn propagate(&self, x: &SVector<f64, 6>, u: &Control, dt: f64) -> SVector<f64, 6> {
         let (dx, dy, theta_c) = corner_euler_step(x[0], x[1], x[2], u.v, u.omega, dt);
-        let (d, theta) = sphere_euler_step(x[3], x[4], u.v, u.omega, dt);
+        let (d, theta) = sphere_euler_step(x[3], x[4], u.v, u.omega, dt, MIN_DISTANCE);
         SVector::<f64, 6>::from([dx, dy, theta_c, d, theta, x[5]])
     }
 
@@ -108,5 +109,70 @@ impl<const M: usize> System<6, M> for CornerSystem<M> {
 
     fn is_angle(&self, i: usize) -> bool {
         i == 2 || i == 4
+    }
+}
+
+/// The object part (d, θ, a) at offset `o` of a state, moved from the first row to `pose`.
+fn transport_object<const N: usize>(x0: &SVector<f64, N>, x: &mut SVector<f64, N>, o: usize, pose: &Pose) {
+    let world = Vector2::new(x0[o] * x0[o + 1].cos(), x0[o] * x0[o + 1].sin());
+    let (d, theta) = polar_at(&world, pose);
+    x[o] = d;
+    x[o + 1] = theta;
+    x[o + 2] = x0[o + 2];
+}
+
+/// The object part at offset `o`, moved from `pose` back to the first row.
+fn transport_object_back<const N: usize>(x: &SVector<f64, N>, x0: &mut SVector<f64, N>, o: usize, pose: &Pose) {
+    let sensor = Vector2::new(x[o] * x[o + 1].cos(), x[o] * x[o + 1].sin());
+    let world = pose.sensor_to_world(&sensor);
+    x0[o] = world.norm();
+    x0[o + 1] = world.y.atan2(world.x);
+    x0[o + 2] = x[o + 2];
+}
+
+impl<const M: usize> StaticWorld<3, M> for SphereSystem<M> {
+    fn transport(&self, x0: &SVector<f64, 3>, pose: &Pose) -> SVector<f64, 3> {
+        let mut x = *x0;
+        transport_object(x0, &mut x, 0, pose);
+        x
+    }
+
+    fn transport_back(&self, x: &SVector<f64, 3>, pose: &Pose) -> SVector<f64, 3> {
+        let mut x0 = *x;
+        transport_object_back(x, &mut x0, 0, pose);
+        x0
+    }
+
+    fn object_offset(&self) -> usize {
+        0
+    }
+}
+
+/// The corner frame has the first row's sensor at its origin with heading θc₀; the sensor at a
+/// later pose (p, ψ) sits at Rot(θc₀) p with heading θc₀ + ψ, so the walls read
+/// dx = dx₀ − (Rot(θc₀) p)_X, dy = dy₀ − (Rot(θc₀) p)_Y, θc = θc₀ + ψ.
+impl<const M: usize> StaticWorld<6, M> for CornerSystem<M> {
+    fn transport(&self, x0: &SVector<f64, 6>, pose: &Pose) -> SVector<f64, 6> {
+        let mut x = *x0;
+        let q = Rotation2::new(x0[2]) * pose.position;
+        x[0] = x0[0] - q.x;
+        x[1] = x0[1] - q.y;
+        x[2] = wrap_angle(x0[2] + pose.heading);
+        transport_object(x0, &mut x, 3, pose);
+        x
+    }
+
+    fn transport_back(&self, x: &SVector<f64, 6>, pose: &Pose) -> SVector<f64, 6> {
+        let mut x0 = *x;
+        x0[2] = wrap_angle(x[2] - pose.heading);
+        let q = Rotation2::new(x0[2]) * pose.position;
+        x0[0] = x[0] + q.x;
+        x0[1] = x[1] + q.y;
+        transport_object_back(x, &mut x0, 3, pose);
+        x0
+    }
+
+    fn object_offset(&self) -> usize {
+        3
     }
 }

@@ -1,0 +1,692 @@
+//! The bank of hypotheses (`[filter] search = "bank"`): several filters from different first
+//! estimates, each scored by the whole record's log-likelihood Σ_k log N(z_k; ẑ_k, S_k), so that
+//! the result does not depend on the first guess and a mirror image that fits as well is noticed.
+//!
+//! The starts are the scenario's `initial` (when given), its mirror image about the probe's axis,
+//! and the best cells of a static-world grid: every cell of a square grid over the places an
+//! object can be seen from the path is scored by the record's whitened residuals through the
+//! dead-reckoned motion (one model evaluation per cell on a subsample of rows), with the object's
+//! size fitted per cell. The filters then run side by side over the record; a hypothesis that falls
+//! [`PRUNE_NATS`] behind the best, or that has converged onto a better one, is dropped. Generic
+//! over any [`StaticWorld`]; it knows nothing about electrodes.
+
+use crate::experiment::Experiment;
+use crate::filter::{FilterError, Ukf};
+use crate::model::{Pose, wrap_angle};
+use crate::refine::{self, Record};
+use crate::run::filter_row;
+use crate::scene::domain::MIN_RADIUS;
+use crate::world::StaticWorld;
+use nalgebra::{DMatrix, DVector, SVector, Vector2};
+use rayon::prelude::*;
+
+/// A hypothesis this far behind the best in log-likelihood (nats) is dropped: to overtake, it
+/// would have to gain a likelihood ratio of e⁵⁰ over the rest of the record.
+pub const PRUNE_NATS: f64 = 50.0;
+/// The best and the runner-up cannot be told apart below this log-likelihood difference:
+/// ln 20, a likelihood ratio of 20 (the usual "strong evidence" threshold for a Bayes factor).
+pub const AMBIGUITY_NATS: f64 = 2.995_732_273_553_991;
+/// Hypotheses whose final centres lie within this distance (m) are the same answer.
+pub const SAME_PLACE: f64 = 3e-3;
+/// Two running filters whose object centres, sizes and walls agree to this (m) are merged.
+const MERGE_DISTANCE: f64 = 1e-3;
+/// Whitened perturbation (units of σ) at which a sphere counts as seen; sets the reach.
+const SEEN_SIGMA: f64 = 3.0;
+/// Cells refined per start the bank keeps from the grid.
+const REFINED_PER_START: usize = 2;
+/// LM iterations given to each refined cell.
+const CELL_ITERATIONS: usize = 12;
+
+/// Where a hypothesis started from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Origin {
+    /// The scenario's `filter.initial`.
+    Initial,
+    /// Its mirror image about the probe's axis (θ → −θ).
+    Mirror,
+    /// A cell of the static-world grid.
+    Grid,
+}
+
+impl Origin {
+    /// Its name in `summary.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Initial => "initial",
+            Self::Mirror => "mirror",
+            Self::Grid => "grid",
+        }
+    }
+}
+
+/// A first estimate and its standard deviations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Start<const N: usize> {
+    /// x₀.
+    pub x: SVector<f64, N>,
+    /// √diag P₀.
+    pub sd: SVector<f64, N>,
+    /// Where it came from.
+    pub origin: Origin,
+}
+
+/// One filter of the bank, run over the record (or pruned on the way).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome<const N: usize> {
+    /// Its start.
+    pub start: Start<N>,
+    /// The last posterior (at the row where it stopped, if pruned).
+    pub last: SVector<f64, N>,
+    /// Σ log N(z_k; ẑ_k, S_k) over the measured rows it processed.
+    pub log_likelihood: f64,
+    /// Mean NIS over those rows.
+    pub nis_mean: f64,
+    /// The row at which it was dropped, if it was.
+    pub pruned_at: Option<usize>,
+    /// Why it stopped early, if the filter failed.
+    pub failure: Option<String>,
+    /// The posterior at each of the caller's frame rows it reached.
+    pub track: Vec<SVector<f64, N>>,
+}
+
+impl<const N: usize> Outcome<N> {
+    /// Whether it ran to the end of the record.
+    pub fn complete(&self) -> bool {
+        self.pruned_at.is_none() && self.failure.is_none()
+    }
+}
+
+/// The bank's verdict: its outcomes best first, and whether the record tells the best apart.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict<const N: usize> {
+    /// Complete hypotheses by log-likelihood, best first, then the pruned and failed ones.
+    pub outcomes: Vec<Outcome<N>>,
+    /// Index (in `outcomes`) of the best hypothesis at another place, if any.
+    pub runner_up: Option<usize>,
+    /// Whether the best and that runner-up lie within [`AMBIGUITY_NATS`] of each other.
+    pub ambiguous: bool,
+}
+
+/// A scene's contribution to the grid: how to put an object into a state, and the probe's size.
+pub struct Spread {
+    /// The probe's length ℓ (m): the largest distance between two electrode surfaces.
+    pub probe_length: f64,
+    /// The object's smallest and largest radius searched (m).
+    pub radius_range: (f64, f64),
+}
+
+/// The state `base` with its object at centre `world` (first row's sensor frame) and radius `a`.
+fn with_object<const N: usize>(
+    base: &SVector<f64, N>,
+    offset: usize,
+    world: &Vector2<f64>,
+    a: f64,
+) -> SVector<f64, N> {
+    let mut x = *base;
+    x[offset] = world.norm();
+    x[offset + 1] = world.y.atan2(world.x);
+    x[offset + 2] = a;
+    x
+}
+
+/// The mirror image of a state about the probe's axis: θ → −θ for the object, walls kept.
+pub fn mirror<const N: usize>(x: &SVector<f64, N>, offset: usize) -> SVector<f64, N> {
+    let mut m = *x;
+    m[offset + 1] = wrap_angle(-x[offset + 1]);
+    m
+}
+
+/// Rows with a measurement, evenly thinned to at most `most`.
+fn scored_rows(experiment: &Experiment, most: usize) -> Vec<usize> {
+    let measured: Vec<usize> = (0..experiment.rows())
+        .filter(|&k| experiment.currents(k).is_some())
+        .collect();
+    let stride = measured.len().div_ceil(most.max(1)).max(1);
+    measured.into_iter().step_by(stride).collect()
+}
+
+/// The reach of the probe: the largest distance from the sensor's reference point at which a
+/// sphere of the largest searched radius still perturbs some receiver by [`SEEN_SIGMA`] σ, over
+/// bearings 0 to π (the model is mirror-symmetric only for an axial probe, so both sides count).
+fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    base: &SVector<f64, N>,
+    spread: &Spread,
+    inv_sd: &SVector<f64, M>,
+    baseline: &SVector<f64, M>,
+) -> f64 {
+    let o = system.object_offset();
+    let a = spread.radius_range.1;
+    let seen = |world: Vector2<f64>| {
+        let x = with_object(base, o, &world, a);
+        system
+            .observe(&x)
+            .is_some_and(|z| (z - baseline).component_mul(inv_sd).amax() >= SEEN_SIGMA)
+    };
+    let mut reach: f64 = 2.0 * spread.probe_length;
+    for i in 0..=8 {
+        let bearing = std::f64::consts::PI * i as f64 / 8.0;
+        for side in [1.0, -1.0] {
+            let direction = Vector2::new(bearing.cos(), side * bearing.sin());
+            // Bisection between a distance that is seen and one that is not.
+            let (mut near, mut far) = (spread.probe_length, 64.0 * spread.probe_length);
+            if !seen(direction * near) {
+                continue;
+            }
+            if seen(direction * far) {
+                reach = reach.max(far);
+                continue;
+            }
+            for _ in 0..30 {
+                let mid = (near * far).sqrt();
+                if seen(direction * mid) {
+                    near = mid;
+                } else {
+                    far = mid;
+                }
+            }
+            reach = reach.max(near);
+        }
+    }
+    reach
+}
+
+/// The whitened residual and the whitened Jacobian, with respect to the states `others`, of the
+/// record at row k for the state `x0` at the first row.
+fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x0: &SVector<f64, N>,
+    pose: &Pose,
+    z: &SVector<f64, M>,
+    inv_sd: &SVector<f64, M>,
+    others: &[usize],
+) -> Option<(SVector<f64, M>, DMatrix<f64>)> {
+    let h = system.observe(&system.transport(x0, pose))?;
+    let mut j = DMatrix::<f64>::zeros(M, others.len());
+    for (c, &i) in others.iter().enumerate() {
+        let step = if system.is_angle(i) { 1e-6 } else { 1e-6 * x0[i].abs().max(1e-2) };
+        let (mut plus, mut minus) = (*x0, *x0);
+        plus[i] += step;
+        minus[i] -= step;
+        let zp = system.observe(&system.transport(&plus, pose))?;
+        let zm = system.observe(&system.transport(&minus, pose))?;
+        let column = (zp - zm).component_mul(inv_sd) / (2.0 * step);
+        for r in 0..M {
+            j[(r, c)] = column[r];
+        }
+    }
+    Some(((z - h).component_mul(inv_sd), j))
+}
+
+/// The grid's starts: the `count` best-scoring cells, at least 1.5 cells apart.
+///
+/// The grid is square, with spacing h = reach / 8, over the points within `reach` of the
+/// dead-reckoned path (at most 4,000 cells: h grows until they fit). First the states other than
+/// the object's (a corner's walls) are fitted to the scored rows without an object, by three
+/// Gauss–Newton steps from `base` with its σ as a prior. Each cell is then scored by
+/// Σ_k |r_k − s p_k − W_k δw|² + |δw/σ_w|² over at most `rows_scored` rows: r_k is the whitened
+/// record minus the model without the object, p_k the whitened perturbation of a reference
+/// sphere (radius ℓ/10) at the cell, W_k the Jacobian of the model without the object with
+/// respect to the other states, and (s ≥ 0, δw) the least-squares amplitude and correction (the
+/// a³ scaling of the dipole: a = a_ref s^⅓, clamped to the searched radii). A cell whose sphere
+/// would touch an electrode at a scored row is skipped. Its start has σ_d = 0.6 h,
+/// σ_θ = min(0.6 h / d, 0.5), σ_a = clamp(a / 2, 2 mm, 1 cm), and the other states at
+/// base + δw with `base_sd`.
+#[allow(clippy::too_many_arguments)]
+pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+    system: &S,
+    experiment: &Experiment,
+    poses: &[Pose],
+    inv_sd: &SVector<f64, M>,
+    base: &SVector<f64, N>,
+    base_sd: &SVector<f64, N>,
+    spread: &Spread,
+    count: usize,
+    evaluations: usize,
+) -> Vec<Start<N>> {
+    let o = system.object_offset();
+    let others: Vec<usize> = (0..N).filter(|i| !(o..o + 3).contains(i)).collect();
+    let k_others = others.len();
+    let mut far = with_object(base, o, &Vector2::new(1e3, 0.0), MIN_RADIUS);
+    let Some(free) = system.observe(&far) else {
+        return Vec::new();
+    };
+    let reach = reach(system, &far, spread, inv_sd, &free);
+
+    // The cells: a square grid around the path, kept within reach of it.
+    let path: Vec<Vector2<f64>> = poses.iter().map(|p| p.position).collect();
+    let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+    for p in &path {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    lo -= Vector2::repeat(reach);
+    hi += Vector2::repeat(reach);
+    let path_stride = path.len().div_ceil(256).max(1);
+    let near_path = |c: &Vector2<f64>| {
+        path.iter()
+            .step_by(path_stride)
+            .any(|p| (c - p).norm() <= reach)
+    };
+    let mut h = reach / 8.0;
+    while ((hi.x - lo.x) / h).ceil() * ((hi.y - lo.y) / h).ceil() > 4000.0 {
+        h *= 1.25;
+    }
+    let (nx, ny) = (((hi.x - lo.x) / h).ceil() as usize, ((hi.y - lo.y) / h).ceil() as usize);
+    let cells: Vec<Vector2<f64>> = (0..nx)
+        .flat_map(|i| (0..ny).map(move |j| (i, j)))
+        .map(|(i, j)| lo + Vector2::new((i as f64 + 0.5) * h, (j as f64 + 0.5) * h))
+        .filter(|c| near_path(c))
+        .collect();
+    if cells.is_empty() {
+        return Vec::new();
+    }
+
+    // The rows scored, with their measurements.
+    let rows: Vec<(usize, SVector<f64, M>)> =
+        scored_rows(experiment, (evaluations / cells.len()).clamp(32, 4096))
+            .into_iter()
+            .filter_map(|k| {
+                experiment
+                    .currents(k)
+                    .map(|z| (k, SVector::<f64, M>::from_column_slice(z)))
+            })
+            .collect();
+    let prior = DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
+
+    // The other states fitted without an object, the prior keeping them near `base`.
+    if k_others > 0 {
+        for _ in 0..3 {
+            let mut a = DMatrix::<f64>::from_diagonal(&prior);
+            let mut g = DVector::<f64>::from_iterator(
+                k_others,
+                others.iter().map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
+            );
+            for (k, z) in &rows {
+                if let Some((r, j)) =
+                    residual_and_jacobian(system, &far, &poses[*k], z, inv_sd, &others)
+                {
+                    let r = DVector::from_column_slice(r.as_slice());
+                    a += j.transpose() * &j;
+                    g += j.transpose() * r;
+                }
+            }
+            let Some(delta) = a.cholesky().map(|c| c.solve(&g)) else {
+                break;
+            };
+            for (c, &i) in others.iter().enumerate() {
+                far[i] += delta[c];
+            }
+            let mut projected = far;
+            system.project(&mut projected);
+            far = projected;
+        }
+    }
+    // Along the scored rows: the whitened residual without an object and its Jacobian W_k.
+    let without: Vec<Option<(SVector<f64, M>, DMatrix<f64>, SVector<f64, M>)>> = rows
+        .iter()
+        .map(|(k, z)| {
+            let (r, j) = residual_and_jacobian(system, &far, &poses[*k], z, inv_sd, &others)?;
+            let free = system.observe(&system.transport(&far, &poses[*k]))?;
+            Some((r, j, free))
+        })
+        .collect();
+    let a_ref = 0.1 * spread.probe_length;
+    let (a_min, a_max) = spread.radius_range;
+
+    let scores: Vec<Option<(f64, f64, DVector<f64>)>> = cells
+        .par_iter()
+        .map(|cell| {
+            let x0 = with_object(&far, o, cell, a_ref);
+            let dim = 1 + k_others;
+            // Normal equations in u = (s, δw), the prior on δw included.
+            let mut a = DMatrix::<f64>::zeros(dim, dim);
+            let mut b = DVector::<f64>::zeros(dim);
+            for c in 0..k_others {
+                a[(1 + c, 1 + c)] = prior[c];
+            }
+            let mut rr = 0.0;
+            for ((k, _), row) in rows.iter().zip(&without) {
+                let x = system.transport(&x0, &poses[*k]);
+                // Only the object's own domain rules the cell out.
+                let mut projected = x;
+                if system.project(&mut projected) && (o..o + 3).any(|i| projected[i] != x[i]) {
+                    return None;
+                }
+                let (r, w, free) = row.as_ref()?;
+                let p = (system.observe(&x)? - free).component_mul(inv_sd);
+                a[(0, 0)] += p.norm_squared();
+                b[0] += p.dot(r);
+                for c in 0..k_others {
+                    let wc = w.column(c);
+                    let pw: f64 = (0..M).map(|m| p[m] * wc[m]).sum();
+                    a[(0, 1 + c)] += pw;
+                    a[(1 + c, 0)] += pw;
+                    b[1 + c] += (0..M).map(|m| r[m] * wc[m]).sum::<f64>();
+                    for d in 0..k_others {
+                        a[(1 + c, 1 + d)] += (0..M).map(|m| wc[m] * w[(m, d)]).sum::<f64>();
+                    }
+                }
+                rr += r.norm_squared();
+            }
+            let mut u = a.clone().cholesky()?.solve(&b);
+            let s = (a_ref * u[0].max(0.0).cbrt()).clamp(a_min, a_max) / a_ref;
+            let s = s.powi(3);
+            if s != u[0] && k_others > 0 {
+                // The amplitude fixed at its bound: δw from the rest of the equations.
+                let sub = a.view((1, 1), (k_others, k_others)).into_owned();
+                let rhs = b.rows(1, k_others) - a.view((1, 0), (k_others, 1)) * s;
+                let w = sub.cholesky()?.solve(&rhs);
+                u.rows_mut(1, k_others).copy_from(&w);
+            }
+            u[0] = s;
+            let score = rr - 2.0 * u.dot(&b) + (u.transpose() * &a * &u)[(0, 0)];
+            Some((score, a_ref * s.cbrt(), u))
+        })
+        .collect();
+
+    let mut ranked: Vec<(usize, f64, f64, DVector<f64>)> = scores
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, s)| s.map(|(score, a, u)| (i, score, a, u)))
+        .collect();
+    ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut picked: Vec<(Vector2<f64>, f64, DVector<f64>)> = Vec::new();
+    for (i, _, a, u) in ranked {
+        if picked.len() >= REFINED_PER_START * count {
+            break;
+        }
+        if picked.iter().all(|(c, _, _)| (c - cells[i]).norm() >= 1.5 * h) {
+            picked.push((cells[i], a, u));
+        }
+    }
+    // Each picked cell is refined to its local optimum of the static world over the scored rows
+    // (a few LM iterations), so that a cell a few centimetres from a close pass is not
+    // misjudged; the refined worlds are ranked by their cost and kept 1 cm apart.
+    let scored: Vec<usize> = rows.iter().map(|(k, _)| *k).collect();
+    let record = Record {
+        poses,
+        experiment,
+        inv_sd: *inv_sd,
+        rows: Some(&scored),
+    };
+    // A refined world starts its filter with the fit's σ, three times over (at least 1 mm, or
+    // 5 mrad); a cell whose fit failed keeps the cell's own σ.
+    let mut refined: Vec<(f64, Start<N>, Vector2<f64>)> = picked
+        .par_iter()
+        .map(|(cell, a, u)| {
+            let mut x = with_object(&far, o, cell, *a);
+            for (c, &i) in others.iter().enumerate() {
+                x[i] += u[1 + c];
+            }
+            let fit = refine::fit_within(system, &record, &x, CELL_ITERATIONS).ok();
+            match fit {
+                Some(fit) if fit.x0[o + 2] <= spread.radius_range.1 => {
+                    let sd = SVector::<f64, N>::from_fn(|i, _| {
+                        let floor = if system.is_angle(i) { 5e-3 } else { 1e-3 };
+                        (3.0 * fit.covariance[(i, i)].max(0.0).sqrt()).max(floor)
+                    });
+                    let start = Start {
+                        x: fit.x0,
+                        sd,
+                        origin: Origin::Grid,
+                    };
+                    (fit.cost, start, system.center(&fit.x0))
+                }
+                _ => {
+                    let mut sd = *base_sd;
+                    sd[o] = 0.6 * h;
+                    sd[o + 1] = (0.6 * h / cell.norm().max(h)).min(0.5);
+                    sd[o + 2] = (0.5 * a).clamp(2e-3, 1e-2);
+                    let start = Start {
+                        x,
+                        sd,
+                        origin: Origin::Grid,
+                    };
+                    (f64::INFINITY, start, *cell)
+                }
+            }
+        })
+        .collect();
+    refined.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut kept: Vec<(Start<N>, Vector2<f64>)> = Vec::new();
+    for (_, start, center) in refined {
+        if kept.len() >= count {
+            break;
+        }
+        if kept.iter().all(|(_, c)| (c - center).norm() >= 1e-2) {
+            kept.push((start, center));
+        }
+    }
+    kept.into_iter().map(|(start, _)| start).collect()
+}
+
+/// A filter of the bank as it runs.
+struct Running<'a, const N: usize, const M: usize> {
+    ukf: Ukf<N, M>,
+    outcome: Outcome<N>,
+    nis_sum: f64,
+    nis_rows: usize,
+    /// Its log-likelihood when the current chunk began.
+    at_chunk_start: f64,
+    frames: &'a [usize],
+}
+
+impl<const N: usize, const M: usize> Running<'_, N, M> {
+    /// The log-likelihood gained over the current chunk.
+    fn chunk_gain(&self) -> f64 {
+        self.outcome.log_likelihood - self.at_chunk_start
+    }
+}
+
+/// Runs every start's filter over the record, side by side in chunks of rows. After each chunk a
+/// hypothesis more than [`PRUNE_NATS`] behind the leader, and still losing to it over that chunk,
+/// is dropped (two always run on; nothing is dropped for its likelihood in the first tenth of the
+/// record), and one
+/// that has converged onto a better one (object centre, radius and walls within 1 mm) is merged
+/// into it. `template` supplies the sigma weights and Rm; `frames` are the rows whose posterior
+/// each outcome keeps for drawing. Hypotheses within [`AMBIGUITY_NATS`] of the best are ordered
+/// by their distance from `prior`, the user's first estimate, when there is one (`last_pose` is
+/// the sensor's pose at the last row, to take each one back to the first row).
+#[allow(clippy::too_many_arguments)]
+pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+    system: &S,
+    template: &Ukf<N, M>,
+    process_sd: &SVector<f64, N>,
+    experiment: &Experiment,
+    starts: &[Start<N>],
+    frames: &[usize],
+    prior: Option<&Start<N>>,
+    last_pose: &Pose,
+) -> Verdict<N> {
+    let rows = experiment.rows();
+    let mut running: Vec<Running<'_, N, M>> = starts
+        .iter()
+        .map(|start| {
+            let mut ukf = template.clone();
+            ukf.x = start.x;
+            ukf.p = nalgebra::SMatrix::from_diagonal(&start.sd.component_mul(&start.sd));
+            Running {
+                ukf,
+                outcome: Outcome {
+                    start: *start,
+                    last: start.x,
+                    log_likelihood: 0.0,
+                    nis_mean: 0.0,
+                    pruned_at: None,
+                    failure: None,
+                    track: Vec::with_capacity(frames.len()),
+                },
+                nis_sum: 0.0,
+                nis_rows: 0,
+                at_chunk_start: 0.0,
+                frames,
+            }
+        })
+        .collect();
+    let o = system.object_offset();
+    let chunk = (rows / 20).max(50);
+    let mut begin = 0;
+    while begin < rows {
+        let end = (begin + chunk).min(rows);
+        running
+            .par_iter_mut()
+            .filter(|r| r.outcome.complete())
+            .for_each(|r| advance(system, experiment, process_sd, r, begin..end));
+        // Prune: far behind the best, or converged onto a better hypothesis.
+        let mut alive: Vec<usize> = (0..running.len())
+            .filter(|&i| running[i].outcome.complete())
+            .collect();
+        alive.sort_by(|&a, &b| {
+            running[b]
+                .outcome
+                .log_likelihood
+                .total_cmp(&running[a].outcome.log_likelihood)
+        });
+        if end < rows && end >= rows / 10 {
+            // Hopeless: more than PRUNE_NATS behind the leader over the record so far, and
+            // still losing to it, by a fifth of that, over the last chunk. A filter whose
+            // object is not yet in view loses nothing on the walls' rows; one still
+            // converging gains on the leader; only one that explains the rows now coming in
+            // worse than the leader, on top of a deficit, is dropped.
+            let leader = alive.first().map(|&i| &running[i]);
+            let best = leader.map(|r| (r.outcome.log_likelihood, r.chunk_gain()));
+            let mut kept: Vec<usize> = Vec::new();
+            for &i in &alive {
+                let r = &running[i];
+                let behind = best.is_some_and(|(b, gain)| {
+                    r.outcome.log_likelihood < b - PRUNE_NATS
+                        && r.chunk_gain() < gain - PRUNE_NATS / 5.0
+                });
+                let merged = kept
+                    .iter()
+                    .any(|&j| same_state(system, &r.ukf.x, &running[j].ukf.x, o));
+                if merged || (behind && kept.len() >= 2) {
+                    running[i].outcome.pruned_at = Some(end - 1);
+                } else {
+                    kept.push(i);
+                }
+            }
+        } else if end < rows {
+            let mut kept: Vec<usize> = Vec::new();
+            for &i in &alive {
+                let merged = kept
+                    .iter()
+                    .any(|&j| same_state(system, &running[i].ukf.x, &running[j].ukf.x, o));
+                if merged {
+                    running[i].outcome.pruned_at = Some(end - 1);
+                } else {
+                    kept.push(i);
+                }
+            }
+        }
+        for r in &mut running {
+            r.at_chunk_start = r.outcome.log_likelihood;
+        }
+        begin = end;
+    }
+    let mut outcomes: Vec<Outcome<N>> = running
+        .into_iter()
+        .map(|mut r| {
+            r.outcome.last = r.ukf.x;
+            r.outcome.nis_mean = if r.nis_rows > 0 {
+                r.nis_sum / r.nis_rows as f64
+            } else {
+                0.0
+            };
+            r.outcome
+        })
+        .collect();
+    outcomes.sort_by(|a, b| {
+        b.complete()
+            .cmp(&a.complete())
+            .then(b.log_likelihood.total_cmp(&a.log_likelihood))
+    });
+    // Among the hypotheses the record cannot tell from the best, the user's first estimate
+    // decides: the one whose world (at the first row) lies nearest it, in its σ, comes first.
+    if let (Some(prior), Some(top)) = (prior, outcomes.first().map(|b| b.log_likelihood)) {
+        let distance = |h: &Outcome<N>| {
+            let x0 = system.transport_back(&h.last, last_pose);
+            (0..N)
+                .map(|i| {
+                    let d = x0[i] - prior.x[i];
+                    let d = if system.is_angle(i) { wrap_angle(d) } else { d };
+                    (d / prior.sd[i]).powi(2)
+                })
+                .sum::<f64>()
+        };
+        let tied = outcomes
+            .iter()
+            .take_while(|h| h.complete() && h.log_likelihood >= top - AMBIGUITY_NATS)
+            .count();
+        if let Some(nearest) = (0..tied).min_by(|&a, &b| distance(&outcomes[a]).total_cmp(&distance(&outcomes[b]))) {
+            let chosen = outcomes.remove(nearest);
+            outcomes.insert(0, chosen);
+        }
+    }
+    let best_center = outcomes.first().map(|b| system.center(&b.last));
+    let runner_up = outcomes.iter().enumerate().skip(1).find_map(|(i, h)| {
+        (h.complete() && best_center.is_some_and(|c| (system.center(&h.last) - c).norm() > SAME_PLACE))
+            .then_some(i)
+    });
+    let ambiguous = runner_up.is_some_and(|i| {
+        outcomes[0].complete()
+            && (outcomes[0].log_likelihood - outcomes[i].log_likelihood).abs() < AMBIGUITY_NATS
+    });
+    Verdict {
+        outcomes,
+        runner_up,
+        ambiguous,
+    }
+}
+
+/// Whether two states put the object (centre and radius) and every other length within
+/// [`MERGE_DISTANCE`], and every other angle within 1 mrad.
+fn same_state<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    a: &SVector<f64, N>,
+    b: &SVector<f64, N>,
+    offset: usize,
+) -> bool {
+    if (system.center(a) - system.center(b)).norm() > MERGE_DISTANCE {
+        return false;
+    }
+    (0..N).filter(|&i| i != offset && i != offset + 1).all(|i| {
+        let d = a[i] - b[i];
+        if system.is_angle(i) {
+            wrap_angle(d).abs() <= 1e-3
+        } else {
+            d.abs() <= MERGE_DISTANCE
+        }
+    })
+}
+
+/// Runs one filter of the bank over `range`.
+fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    experiment: &Experiment,
+    process_sd: &SVector<f64, N>,
+    r: &mut Running<'_, N, M>,
+    range: std::ops::Range<usize>,
+) {
+    for k in range {
+        let result: Result<_, FilterError> = filter_row(&mut r.ukf, system, experiment, k, process_sd);
+        match result {
+            Ok((innovation, posterior, _, _)) => {
+                if let (Some(nis), Some(ll)) = (innovation.nis, innovation.log_likelihood) {
+                    r.nis_sum += nis;
+                    r.nis_rows += 1;
+                    r.outcome.log_likelihood += ll;
+                }
+                if r.frames.get(r.outcome.track.len()) == Some(&k) {
+                    r.outcome.track.push(posterior);
+                }
+            }
+            Err(e) => {
+                r.outcome.failure = Some(format!("row {}: {e}", k + 1));
+                r.outcome.pruned_at = Some(k);
+                return;
+            }
+        }
+    }
+}

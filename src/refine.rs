@@ -1,0 +1,372 @@
+//! The static-world refinement (`--refine`) and the Cramér–Rao bound: a batch maximum-likelihood
+//! fit of the world at the first row (the object, and a corner's walls) through the sensor's
+//! dead-reckoned poses, by Levenberg–Marquardt on the whitened residuals (z_k − h_k)/σ of every
+//! measured row, and the Fisher information Σ J_kᵀ R⁻¹ J_k along the record. Generic over any
+//! [`StaticWorld`]; it knows nothing about electrodes.
+//!
+//! Written here rather than taken from a crate: the normal equations are accumulated row by row
+//! into an N×N matrix on the stack, so a fit holds O(N²) memory whatever the record's length,
+//! where the kept LM crates (levenberg-marquardt, argmin's) want the whole m·rows × N Jacobian
+//! (1.4 GB for 10⁷ rows of a corner) and a different nalgebra version.
+
+use crate::experiment::Experiment;
+use crate::model::{Pose, wrap_angle};
+use crate::world::StaticWorld;
+use nalgebra::{Matrix2, SMatrix, SVector};
+
+/// Most LM iterations (accepted or rejected steps).
+pub const MAX_ITERATIONS: usize = 200;
+
+/// Why a fit could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RefineError {
+    /// The seed puts the object into an electrode, or a wall through the probe, at some row.
+    #[error("the seed is outside the physical domain at row {0}")]
+    SeedOutsideDomain(usize),
+    /// No row has a measurement.
+    #[error("no row has a measurement")]
+    NoMeasurements,
+    /// The information matrix is singular: the record does not determine every parameter.
+    #[error("the Fisher information is singular: the record does not determine every state")]
+    Singular,
+}
+
+/// The record a fit reads: the sensor's poses, the measurements and 1/σ per receiver.
+pub struct Record<'a, const M: usize> {
+    /// Pose of the sensor at each row, relative to the first row.
+    pub poses: &'a [Pose],
+    /// The experiment (its currents; rows without a measurement are left out).
+    pub experiment: &'a Experiment,
+    /// 1/σ per receiver.
+    pub inv_sd: SVector<f64, M>,
+    /// The rows to fit, if not all of them.
+    pub rows: Option<&'a [usize]>,
+}
+
+impl<const M: usize> Record<'_, M> {
+    fn measured(&self) -> impl Iterator<Item = (usize, SVector<f64, M>)> + '_ {
+        let all = self.rows.is_none().then(|| 0..self.poses.len());
+        let listed = self.rows.map(|rows| rows.iter().copied());
+        all.into_iter()
+            .flatten()
+            .chain(listed.into_iter().flatten())
+            .filter_map(|k| {
+                self.experiment
+                    .currents(k)
+                    .map(|z| (k, SVector::<f64, M>::from_column_slice(z)))
+            })
+    }
+}
+
+/// A converged (or stopped) fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fit<const N: usize> {
+    /// The world at the first row.
+    pub x0: SVector<f64, N>,
+    /// Its covariance, the inverse Fisher information at x0.
+    pub covariance: SMatrix<f64, N, N>,
+    /// LM iterations made (accepted and rejected steps).
+    pub iterations: usize,
+    /// Whether the step criterion was met before [`MAX_ITERATIONS`].
+    pub converged: bool,
+    /// Σ_k |(z_k − h_k)/σ|² at x0.
+    pub cost: f64,
+    /// Rows with a measurement.
+    pub rows: usize,
+}
+
+/// Finite-difference step for state i: 10⁻⁵ rad for angles, 10⁻⁵ max(|x_i|, 1 cm) otherwise.
+fn step<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x: &SVector<f64, N>,
+    i: usize,
+) -> f64 {
+    if system.is_angle(i) {
+        1e-5
+    } else {
+        1e-5 * x[i].abs().max(1e-2)
+    }
+}
+
+/// h at the transported state, if the state is inside the physical domain (no projection needed).
+fn predicted<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x0: &SVector<f64, N>,
+    pose: &Pose,
+) -> Option<SVector<f64, M>> {
+    let x = system.transport(x0, pose);
+    let mut projected = x;
+    if system.project(&mut projected) {
+        return None;
+    }
+    system.observe(&x)
+}
+
+/// ∂h(transport(x0, pose))/∂x0 by central differences, rows whitened by 1/σ.
+fn jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x0: &SVector<f64, N>,
+    pose: &Pose,
+    inv_sd: &SVector<f64, M>,
+) -> Option<SMatrix<f64, M, N>> {
+    let mut j = SMatrix::<f64, M, N>::zeros();
+    for i in 0..N {
+        let h = step(system, x0, i);
+        let (mut plus, mut minus) = (*x0, *x0);
+        plus[i] += h;
+        minus[i] -= h;
+        let zp = system.observe(&system.transport(&plus, pose))?;
+        let zm = system.observe(&system.transport(&minus, pose))?;
+        j.set_column(i, &((zp - zm).component_mul(inv_sd) / (2.0 * h)));
+    }
+    Some(j)
+}
+
+/// Σ |r_k|² at x0; `Err(row)` if the world leaves the domain at that row.
+fn cost<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    record: &Record<'_, M>,
+    x0: &SVector<f64, N>,
+) -> Result<f64, usize> {
+    let mut total = 0.0;
+    for (k, z) in record.measured() {
+        let zc = predicted(system, x0, &record.poses[k]).ok_or(k)?;
+        total += (z - zc).component_mul(&record.inv_sd).norm_squared();
+    }
+    Ok(total)
+}
+
+/// The normal equations at x0: A = Σ JᵀJ (the Fisher information), g = Σ Jᵀr and Σ |r|².
+#[allow(clippy::type_complexity)]
+fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    record: &Record<'_, M>,
+    x0: &SVector<f64, N>,
+) -> Result<(SMatrix<f64, N, N>, SVector<f64, N>, f64, usize), usize> {
+    let mut a = SMatrix::<f64, N, N>::zeros();
+    let mut g = SVector::<f64, N>::zeros();
+    let mut total = 0.0;
+    let mut rows = 0;
+    for (k, z) in record.measured() {
+        let pose = &record.poses[k];
+        let zc = predicted(system, x0, pose).ok_or(k)?;
+        let r = (z - zc).component_mul(&record.inv_sd);
+        let j = jacobian(system, x0, pose, &record.inv_sd).ok_or(k)?;
+        a += j.transpose() * j;
+        g += j.transpose() * r;
+        total += r.norm_squared();
+        rows += 1;
+    }
+    Ok((a, g, total, rows))
+}
+
+/// The Fisher information Σ J_kᵀ R⁻¹ J_k of the world x0 over the record's measured rows.
+pub fn fisher_information<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    record: &Record<'_, M>,
+    x0: &SVector<f64, N>,
+) -> Result<SMatrix<f64, N, N>, RefineError> {
+    let mut a = SMatrix::<f64, N, N>::zeros();
+    let mut rows = 0;
+    for (k, _) in record.measured() {
+        let j = jacobian(system, x0, &record.poses[k], &record.inv_sd)
+            .ok_or(RefineError::SeedOutsideDomain(k))?;
+        a += j.transpose() * j;
+        rows += 1;
+    }
+    if rows == 0 {
+        return Err(RefineError::NoMeasurements);
+    }
+    Ok(a)
+}
+
+/// A⁻¹ for a symmetric positive definite A, through the Jacobi-scaled D^-½ A D^-½ (D = diag A)
+/// so that parameters of different units (a wall far off beside a near sphere) do not lose the
+/// factorisation to rounding.
+fn inverse<const N: usize>(a: &SMatrix<f64, N, N>) -> Result<SMatrix<f64, N, N>, RefineError> {
+    let scale = SVector::<f64, N>::from_fn(|i, _| {
+        let v = a[(i, i)];
+        if v > 0.0 { 1.0 / v.sqrt() } else { 0.0 }
+    });
+    if scale.iter().any(|s| *s == 0.0 || !s.is_finite()) {
+        return Err(RefineError::Singular);
+    }
+    let scaled = SMatrix::<f64, N, N>::from_fn(|i, j| a[(i, j)] * scale[i] * scale[j]);
+    let scaled_inverse = scaled
+        .cholesky()
+        .ok_or(RefineError::Singular)?
+        .inverse();
+    let inverse = SMatrix::<f64, N, N>::from_fn(|i, j| scaled_inverse[(i, j)] * scale[i] * scale[j]);
+    if inverse.iter().all(|v| v.is_finite()) {
+        Ok(inverse)
+    } else {
+        Err(RefineError::Singular)
+    }
+}
+
+/// Levenberg–Marquardt from `seed` (the world at the first row), with Marquardt's scaling
+/// diag(A) and Nielsen's damping update. A trial step that takes the world outside the physical
+/// domain at any row is rejected like one that raises the cost. Stops when a step moves no
+/// parameter by more than 10⁻¹⁰ of its scale (max(|x_i|, 1 mm), or 1 rad).
+pub fn fit<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    record: &Record<'_, M>,
+    seed: &SVector<f64, N>,
+) -> Result<Fit<N>, RefineError> {
+    fit_within(system, record, seed, MAX_ITERATIONS)
+}
+
+/// [`fit`] with at most `max_iterations` LM iterations.
+pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    record: &Record<'_, M>,
+    seed: &SVector<f64, N>,
+    max_iterations: usize,
+) -> Result<Fit<N>, RefineError> {
+    let mut x = *seed;
+    system.project(&mut x);
+    let (mut a, mut g, mut current, rows) =
+        normal_equations(system, record, &x).map_err(RefineError::SeedOutsideDomain)?;
+    if rows == 0 {
+        return Err(RefineError::NoMeasurements);
+    }
+    let mut lambda = 1e-3;
+    let mut nu = 2.0;
+    let mut iterations = 0;
+    let mut converged = false;
+    while iterations < max_iterations {
+        iterations += 1;
+        let scaling = SVector::<f64, N>::from_fn(|i, _| a[(i, i)].max(1e-300));
+        let mut damped = a;
+        for i in 0..N {
+            damped[(i, i)] += lambda * scaling[i];
+        }
+        let Some(cholesky) = damped.cholesky() else {
+            lambda *= nu;
+            nu *= 2.0;
+            continue;
+        };
+        let delta = cholesky.solve(&g);
+        let mut trial = x + delta;
+        for i in 0..N {
+            if system.is_angle(i) {
+                trial[i] = wrap_angle(trial[i]);
+            }
+        }
+        // The reduction of Σ|r|² that the damped linear model predicts: δᵀ(λ D δ + g).
+        let predicted_reduction = delta.dot(&(delta.component_mul(&scaling) * lambda + g));
+        let small = (0..N).all(|i| {
+            let scale = if system.is_angle(i) { 1.0 } else { x[i].abs().max(1e-3) };
+            delta[i].abs() <= 1e-10 * scale
+        });
+        let trial_cost = cost(system, record, &trial).ok();
+        match trial_cost {
+            Some(c) if c <= current && predicted_reduction > 0.0 => {
+                let rho = (current - c) / predicted_reduction;
+                x = trial;
+                (a, g, current, _) = normal_equations(system, record, &x)
+                    .map_err(RefineError::SeedOutsideDomain)?;
+                lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                nu = 2.0;
+                if small {
+                    converged = true;
+                    break;
+                }
+            }
+            _ => {
+                if small || predicted_reduction <= 1e-12 * current.max(1.0) {
+                    // No step the model trusts can lower the cost further: a minimum to
+                    // rounding.
+                    converged = true;
+                    break;
+                }
+                lambda *= nu;
+                nu *= 2.0;
+            }
+        }
+    }
+    Ok(Fit {
+        x0: x,
+        covariance: inverse(&a)?,
+        iterations,
+        converged,
+        cost: current,
+        rows,
+    })
+}
+
+/// ∂transport(x0, pose)/∂x0 by central differences.
+pub fn transport_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x0: &SVector<f64, N>,
+    pose: &Pose,
+) -> SMatrix<f64, N, N> {
+    let mut t = SMatrix::<f64, N, N>::zeros();
+    for i in 0..N {
+        let h = step(system, x0, i);
+        let (mut plus, mut minus) = (*x0, *x0);
+        plus[i] += h;
+        minus[i] -= h;
+        let (xp, xm) = (system.transport(&plus, pose), system.transport(&minus, pose));
+        let column = SVector::<f64, N>::from_fn(|r, _| {
+            let d = xp[r] - xm[r];
+            (if system.is_angle(r) { wrap_angle(d) } else { d }) / (2.0 * h)
+        });
+        t.set_column(i, &column);
+    }
+    t
+}
+
+/// The covariance of the state at `pose` from the covariance of the world at the first row.
+pub fn covariance_at<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x0: &SVector<f64, N>,
+    covariance: &SMatrix<f64, N, N>,
+    pose: &Pose,
+) -> SMatrix<f64, N, N> {
+    let t = transport_jacobian(system, x0, pose);
+    let p = t * covariance * t.transpose();
+    (p + p.transpose()) * 0.5
+}
+
+/// The first-order covariance (var x, var y, cov xy) of the object centre c = (d cos θ, d sin θ)
+/// from the (d, θ) block at `offset` of a state covariance.
+pub fn center_covariance<const N: usize>(
+    p: &SMatrix<f64, N, N>,
+    x: &SVector<f64, N>,
+    offset: usize,
+) -> [f64; 3] {
+    let (d, theta) = (x[offset], x[offset + 1]);
+    let (sin, cos) = theta.sin_cos();
+    let j = Matrix2::new(cos, -d * sin, sin, d * cos);
+    let block = p.fixed_view::<2, 2>(offset, offset).into_owned();
+    let c = j * block * j.transpose();
+    [c[(0, 0)], c[(1, 1)], c[(0, 1)]]
+}
+
+/// The Cramér–Rao bound on the last row's state of a record, from the Fisher information of the
+/// world x0 at the first row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CramerRao {
+    /// √trace of the last row's object-centre covariance (m).
+    pub position: f64,
+    /// √ of each last-row state variance, in state order.
+    pub states: Vec<f64>,
+}
+
+/// The bound at the world x0 (the truth, where it is known).
+pub fn cramer_rao<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    record: &Record<'_, M>,
+    x0: &SVector<f64, N>,
+) -> Result<CramerRao, RefineError> {
+    let covariance = inverse(&fisher_information(system, record, x0)?)?;
+    let last = record.poses[record.poses.len() - 1];
+    let p = covariance_at(system, x0, &covariance, &last);
+    let x = system.transport(x0, &last);
+    let c = center_covariance(&p, &x, system.object_offset());
+    Ok(CramerRao {
+        position: (c[0] + c[1]).max(0.0).sqrt(),
+        states: p.diagonal().iter().map(|v| v.max(0.0).sqrt()).collect(),
+    })
+}

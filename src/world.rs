@@ -1,0 +1,53 @@
+//! The static world of an offline record: the object and the walls stay put while the sensor moves
+//! by the CSV's controls. This module owns the dead-reckoned poses of the sensor (the exact arc
+//! motion of `simulate`) and the [`StaticWorld`] trait through which a scene maps its state at the
+//! first row to any later row and back. The bank of hypotheses and the batch refinement are built
+//! on it; neither knows which scene it runs.
+
+use crate::filter::System;
+use crate::model::{Pose, unicycle_step};
+use crate::scene::Control;
+use nalgebra::{SVector, Vector2};
+
+/// A scene whose world is static: its state at any row follows from its state at the first row
+/// (the world, expressed in the sensor frame of the first row) and the sensor's pose there.
+pub trait StaticWorld<const N: usize, const M: usize>: System<N, M, Control = Control> {
+    /// The state at a sensor `pose` (relative to the first row's sensor frame), given the state
+    /// `x0` at the first row.
+    fn transport(&self, x0: &SVector<f64, N>, pose: &Pose) -> SVector<f64, N>;
+
+    /// The inverse of [`StaticWorld::transport`]: the first row's state from the state `x` at `pose`.
+    fn transport_back(&self, x: &SVector<f64, N>, pose: &Pose) -> SVector<f64, N>;
+
+    /// Index of the object's d in the state; θ and a follow it.
+    fn object_offset(&self) -> usize;
+
+    /// The object's centre in the sensor frame of the state `x`.
+    fn center(&self, x: &SVector<f64, N>) -> Vector2<f64> {
+        let o = self.object_offset();
+        Vector2::new(x[o] * x[o + 1].cos(), x[o] * x[o + 1].sin())
+    }
+}
+
+/// The sensor's pose at every row, relative to its pose at the first row, dead-reckoned from the
+/// controls with the exact unicycle motion: row k + 1 follows row k by (V_k, ω_k) over Δt_k.
+pub fn dead_reckon(t: &[f64], v: &[f64], omega: &[f64]) -> Vec<Pose> {
+    let mut poses = Vec::with_capacity(t.len());
+    let mut pose = Pose {
+        position: Vector2::zeros(),
+        heading: 0.0,
+    };
+    for k in 0..t.len() {
+        poses.push(pose);
+        if k + 1 < t.len() {
+            pose = unicycle_step(&pose, v[k], omega[k], t[k + 1] - t[k]);
+        }
+    }
+    poses
+}
+
+/// The object's (d, θ) at `pose` for a centre `world` in the first row's sensor frame.
+pub fn polar_at(world: &Vector2<f64>, pose: &Pose) -> (f64, f64) {
+    let c = pose.world_to_sensor(world);
+    (c.norm(), c.y.atan2(c.x))
+}
