@@ -191,6 +191,10 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     reach
 }
 
+/// Along a scored row, without the object: the whitened residual r_k, the whitened Jacobian W_k
+/// with respect to the other states, and the currents.
+type RowWithout<const M: usize> = (SVector<f64, M>, DMatrix<f64>, SVector<f64, M>);
+
 /// The whitened residual and the whitened Jacobian, with respect to the states `others`, of the
 /// record at row k for the state `x0` at the first row.
 fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
@@ -204,7 +208,11 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     let h = system.observe(&system.transport(x0, pose))?;
     let mut j = DMatrix::<f64>::zeros(M, others.len());
     for (c, &i) in others.iter().enumerate() {
-        let step = if system.is_angle(i) { 1e-6 } else { 1e-6 * x0[i].abs().max(1e-2) };
+        let step = if system.is_angle(i) {
+            1e-6
+        } else {
+            1e-6 * x0[i].abs().max(1e-2)
+        };
         let (mut plus, mut minus) = (*x0, *x0);
         plus[i] += step;
         minus[i] -= step;
@@ -255,7 +263,10 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
 
     // The cells: a square grid around the path, kept within reach of it.
     let path: Vec<Vector2<f64>> = poses.iter().map(|p| p.position).collect();
-    let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+    let (mut lo, mut hi) = (
+        Vector2::repeat(f64::INFINITY),
+        Vector2::repeat(f64::NEG_INFINITY),
+    );
     for p in &path {
         lo = lo.inf(p);
         hi = hi.sup(p);
@@ -272,7 +283,10 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     while ((hi.x - lo.x) / h).ceil() * ((hi.y - lo.y) / h).ceil() > 4000.0 {
         h *= 1.25;
     }
-    let (nx, ny) = (((hi.x - lo.x) / h).ceil() as usize, ((hi.y - lo.y) / h).ceil() as usize);
+    let (nx, ny) = (
+        ((hi.x - lo.x) / h).ceil() as usize,
+        ((hi.y - lo.y) / h).ceil() as usize,
+    );
     let cells: Vec<Vector2<f64>> = (0..nx)
         .flat_map(|i| (0..ny).map(move |j| (i, j)))
         .map(|(i, j)| lo + Vector2::new((i as f64 + 0.5) * h, (j as f64 + 0.5) * h))
@@ -292,7 +306,8 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     .map(|z| (k, SVector::<f64, M>::from_column_slice(z)))
             })
             .collect();
-    let prior = DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
+    let prior =
+        DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
 
     // The other states fitted without an object, the prior keeping them near `base`.
     if k_others > 0 {
@@ -300,7 +315,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             let mut a = DMatrix::<f64>::from_diagonal(&prior);
             let mut g = DVector::<f64>::from_iterator(
                 k_others,
-                others.iter().map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
+                others
+                    .iter()
+                    .map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
             );
             for (k, z) in &rows {
                 if let Some((r, j)) =
@@ -323,7 +340,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         }
     }
     // Along the scored rows: the whitened residual without an object and its Jacobian W_k.
-    let without: Vec<Option<(SVector<f64, M>, DMatrix<f64>, SVector<f64, M>)>> = rows
+    let without: Vec<Option<RowWithout<M>>> = rows
         .iter()
         .map(|(k, z)| {
             let (r, j) = residual_and_jacobian(system, &far, &poses[*k], z, inv_sd, &others)?;
@@ -348,9 +365,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             let mut rr = 0.0;
             for ((k, _), row) in rows.iter().zip(&without) {
                 let x = system.transport(&x0, &poses[*k]);
-                // Only the object's own domain rules the cell out.
-                let mut projected = x;
-                if system.project(&mut projected) && (o..o + 3).any(|i| projected[i] != x[i]) {
+                // Only the object's own domain rules the cell out: walls at their first
+                // estimate may cross the path without saying anything about the cell.
+                if !system.admissible(&x) {
                     return None;
                 }
                 let (r, w, free) = row.as_ref()?;
@@ -396,7 +413,10 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         if picked.len() >= REFINED_PER_START * count {
             break;
         }
-        if picked.iter().all(|(c, _, _)| (c - cells[i]).norm() >= 1.5 * h) {
+        if picked
+            .iter()
+            .all(|(c, _, _)| (c - cells[i]).norm() >= 1.5 * h)
+        {
             picked.push((cells[i], a, u));
         }
     }
@@ -619,15 +639,18 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             .iter()
             .take_while(|h| h.complete() && h.log_likelihood >= top - AMBIGUITY_NATS)
             .count();
-        if let Some(nearest) = (0..tied).min_by(|&a, &b| distance(&outcomes[a]).total_cmp(&distance(&outcomes[b]))) {
+        if let Some(nearest) =
+            (0..tied).min_by(|&a, &b| distance(&outcomes[a]).total_cmp(&distance(&outcomes[b])))
+        {
             let chosen = outcomes.remove(nearest);
             outcomes.insert(0, chosen);
         }
     }
     let best_center = outcomes.first().map(|b| system.center(&b.last));
     let runner_up = outcomes.iter().enumerate().skip(1).find_map(|(i, h)| {
-        (h.complete() && best_center.is_some_and(|c| (system.center(&h.last) - c).norm() > SAME_PLACE))
-            .then_some(i)
+        (h.complete()
+            && best_center.is_some_and(|c| (system.center(&h.last) - c).norm() > SAME_PLACE))
+        .then_some(i)
     });
     let ambiguous = runner_up.is_some_and(|i| {
         outcomes[0].complete()
@@ -670,7 +693,8 @@ fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     range: std::ops::Range<usize>,
 ) {
     for k in range {
-        let result: Result<_, FilterError> = filter_row(&mut r.ukf, system, experiment, k, process_sd);
+        let result: Result<_, FilterError> =
+            filter_row(&mut r.ukf, system, experiment, k, process_sd);
         match result {
             Ok((innovation, posterior, _, _)) => {
                 if let (Some(nis), Some(ll)) = (innovation.nis, innovation.log_likelihood) {

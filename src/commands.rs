@@ -73,7 +73,10 @@ fn report(report: &RunReport) {
         }
     }
     if let Some(bound) = report.crlb_position {
-        println!("  Cramér–Rao bound on the final centre: {:.4} mm", bound * 1e3);
+        println!(
+            "  Cramér–Rao bound on the final centre: {:.4} mm",
+            bound * 1e3
+        );
     }
     if report.hypotheses > 0 {
         println!(

@@ -45,7 +45,7 @@ pub struct Record<'a, const M: usize> {
 
 impl<const M: usize> Record<'_, M> {
     fn measured(&self) -> impl Iterator<Item = (usize, SVector<f64, M>)> + '_ {
-        let all = self.rows.is_none().then(|| 0..self.poses.len());
+        let all = self.rows.is_none().then_some(0..self.poses.len());
         let listed = self.rows.map(|rows| rows.iter().copied());
         all.into_iter()
             .flatten()
@@ -88,15 +88,14 @@ fn step<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     }
 }
 
-/// h at the transported state, if the state is inside the physical domain (no projection needed).
+/// h at the transported state, if the state is physical ([`StaticWorld::admissible`]).
 fn predicted<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     x0: &SVector<f64, N>,
     pose: &Pose,
 ) -> Option<SVector<f64, M>> {
     let x = system.transport(x0, pose);
-    let mut projected = x;
-    if system.project(&mut projected) {
+    if !system.admissible(&x) {
         return None;
     }
     system.observe(&x)
@@ -192,11 +191,9 @@ fn inverse<const N: usize>(a: &SMatrix<f64, N, N>) -> Result<SMatrix<f64, N, N>,
         return Err(RefineError::Singular);
     }
     let scaled = SMatrix::<f64, N, N>::from_fn(|i, j| a[(i, j)] * scale[i] * scale[j]);
-    let scaled_inverse = scaled
-        .cholesky()
-        .ok_or(RefineError::Singular)?
-        .inverse();
-    let inverse = SMatrix::<f64, N, N>::from_fn(|i, j| scaled_inverse[(i, j)] * scale[i] * scale[j]);
+    let scaled_inverse = scaled.cholesky().ok_or(RefineError::Singular)?.inverse();
+    let inverse =
+        SMatrix::<f64, N, N>::from_fn(|i, j| scaled_inverse[(i, j)] * scale[i] * scale[j]);
     if inverse.iter().all(|v| v.is_finite()) {
         Ok(inverse)
     } else {
@@ -205,7 +202,8 @@ fn inverse<const N: usize>(a: &SMatrix<f64, N, N>) -> Result<SMatrix<f64, N, N>,
 }
 
 /// Levenberg–Marquardt from `seed` (the world at the first row), with Marquardt's scaling
-/// diag(A) and Nielsen's damping update. A trial step that takes the world outside the physical
+/// diag(A) and Nielsen's damping update. A seed whose object would touch the probe at some row
+/// has its radius shrunk (by 0.8, up to 12 times) until it clears every row. A trial step that takes the world outside the physical
 /// domain at any row is rejected like one that raises the cost. Stops when a step moves no
 /// parameter by more than 10⁻¹⁰ of its scale (max(|x_i|, 1 mm), or 1 rad).
 pub fn fit<const N: usize, const M: usize, S: StaticWorld<N, M>>(
@@ -224,9 +222,20 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     max_iterations: usize,
 ) -> Result<Fit<N>, RefineError> {
     let mut x = *seed;
-    system.project(&mut x);
-    let (mut a, mut g, mut current, rows) =
-        normal_equations(system, record, &x).map_err(RefineError::SeedOutsideDomain)?;
+    // A seed whose object touches the probe at some row (a filter's estimate a little too
+    // large, or too close, for a near pass) is shrunk until it clears every row.
+    let radius = system.object_offset() + 2;
+    let mut shrink = 0;
+    let (mut a, mut g, mut current, rows) = loop {
+        match normal_equations(system, record, &x) {
+            Ok(equations) => break equations,
+            Err(row) if shrink >= 12 => return Err(RefineError::SeedOutsideDomain(row)),
+            Err(_) => {
+                x[radius] *= 0.8;
+                shrink += 1;
+            }
+        }
+    };
     if rows == 0 {
         return Err(RefineError::NoMeasurements);
     }
@@ -256,7 +265,11 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         // The reduction of Σ|r|² that the damped linear model predicts: δᵀ(λ D δ + g).
         let predicted_reduction = delta.dot(&(delta.component_mul(&scaling) * lambda + g));
         let small = (0..N).all(|i| {
-            let scale = if system.is_angle(i) { 1.0 } else { x[i].abs().max(1e-3) };
+            let scale = if system.is_angle(i) {
+                1.0
+            } else {
+                x[i].abs().max(1e-3)
+            };
             delta[i].abs() <= 1e-10 * scale
         });
         let trial_cost = cost(system, record, &trial).ok();
@@ -264,8 +277,8 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             Some(c) if c <= current && predicted_reduction > 0.0 => {
                 let rho = (current - c) / predicted_reduction;
                 x = trial;
-                (a, g, current, _) = normal_equations(system, record, &x)
-                    .map_err(RefineError::SeedOutsideDomain)?;
+                (a, g, current, _) =
+                    normal_equations(system, record, &x).map_err(RefineError::SeedOutsideDomain)?;
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
                 if small {
@@ -307,7 +320,10 @@ pub fn transport_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         let (mut plus, mut minus) = (*x0, *x0);
         plus[i] += h;
         minus[i] -= h;
-        let (xp, xm) = (system.transport(&plus, pose), system.transport(&minus, pose));
+        let (xp, xm) = (
+            system.transport(&plus, pose),
+            system.transport(&minus, pose),
+        );
         let column = SVector::<f64, N>::from_fn(|r, _| {
             let d = xp[r] - xm[r];
             (if system.is_angle(r) { wrap_angle(d) } else { d }) / (2.0 * h)

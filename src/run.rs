@@ -147,6 +147,8 @@ pub struct RefinementReport {
     pub initial: Vec<f64>,
     /// Its standard deviations.
     pub initial_sd: Vec<f64>,
+    /// Its covariance (the inverse Fisher information at the fit), row-major n × n.
+    pub covariance: Vec<f64>,
     /// LM iterations.
     pub iterations: usize,
     /// Whether LM met its step criterion.
@@ -531,11 +533,22 @@ where
             );
             let best = verdict.outcomes[0].start;
             let tables = hypothesis_tables(system, experiment, &verdict, &frames);
-            (best, Some(search_report(system, experiment, &verdict)), tables)
+            (
+                best,
+                Some(search_report(system, experiment, &verdict)),
+                tables,
+            )
         }
     };
 
-    let pass = filter_pass(system, &template, &start, &q, experiment, options.smooth || options.refine)?;
+    let pass = filter_pass(
+        system,
+        &template,
+        &start,
+        &q,
+        experiment,
+        options.smooth || options.refine,
+    )?;
     let mut tables = vec![EstimateTable {
         estimator: Estimator::Filter,
         records: pass.records,
@@ -617,6 +630,7 @@ where
                 .iter()
                 .map(|v| v.max(0.0).sqrt())
                 .collect(),
+            covariance: fit.covariance.transpose().iter().copied().collect(),
             iterations: fit.iterations,
             converged: fit.converged,
             cost: fit.cost,
@@ -694,8 +708,7 @@ fn hypothesis_tables<const N: usize, const M: usize, S: StaticWorld<N, M>>(
                 .zip(&h.track)
                 .map(|(&k, x)| {
                     let zero = SVector::<f64, M>::zeros();
-                    let mut r =
-                        record_of(system, experiment, k, x, &SMatrix::zeros(), &zero, None);
+                    let mut r = record_of(system, experiment, k, x, &SMatrix::zeros(), &zero, None);
                     r.nees = None;
                     r
                 })

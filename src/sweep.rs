@@ -251,7 +251,11 @@ fn run_variant(plan: &SweepPlan, variant: &Variant) -> Result<(Summary, Scenario
     };
     let output = run(&scenario, &experiment, RunOptions::default())?;
     Ok((
-        Summary::of(&output, &output.filter().records, started.elapsed().as_secs_f64()),
+        Summary::of(
+            &output,
+            &output.filter().records,
+            started.elapsed().as_secs_f64(),
+        ),
         scenario,
     ))
 }

@@ -22,6 +22,11 @@ pub trait StaticWorld<const N: usize, const M: usize>: System<N, M, Control = Co
     /// Index of the object's d in the state; θ and a follow it.
     fn object_offset(&self) -> usize;
 
+    /// Whether a state is physical for a batch fit: a positive radius and an object that does
+    /// not overlap any electrode. Looser than the filter's domain (no margins, walls unchecked):
+    /// a fit must be able to reach a true world that passes close to the probe or a wall.
+    fn admissible(&self, x: &SVector<f64, N>) -> bool;
+
     /// The object's centre in the sensor frame of the state `x`.
     fn center(&self, x: &SVector<f64, N>) -> Vector2<f64> {
         let o = self.object_offset();

@@ -172,7 +172,10 @@ fn smooth_writes_smoothed_estimates_and_their_summary() {
     let head = |line: Option<&str>| -> Vec<String> {
         line.unwrap().split(',').take(7).map(String::from).collect()
     };
-    assert_eq!(head(smoothed.lines().last()), head(estimates.lines().last()));
+    assert_eq!(
+        head(smoothed.lines().last()),
+        head(estimates.lines().last())
+    );
     assert_ne!(smoothed.lines().nth(1), estimates.lines().nth(1));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())

@@ -622,7 +622,12 @@ fn a_numerical_failure_exits_1_naming_the_row_and_time() {
     let (code, stderr) = run(
         dir.path(),
         &path,
-        &["--set", "filter.initial_sd.d=1e200", "--set", "filter.search=off"],
+        &[
+            "--set",
+            "filter.initial_sd.d=1e200",
+            "--set",
+            "filter.search=off",
+        ],
     );
     assert_eq!(code, 1, "{stderr}");
     assert!(

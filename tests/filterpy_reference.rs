@@ -14,7 +14,10 @@ use elocate::scenario::Scenario;
 fn estimates_and_standard_deviations_match_filterpy_at_every_row() {
     let scenario = Scenario::load(
         &repo("scenarios/sphere.toml"),
-        &["filter.alpha=1e-3".to_string(), "filter.search=off".to_string()],
+        &[
+            "filter.alpha=1e-3".to_string(),
+            "filter.search=off".to_string(),
+        ],
     )
     .unwrap();
     let experiment = load_experiment(&scenario, None).unwrap();

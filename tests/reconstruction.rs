@@ -28,7 +28,10 @@ fn summarise(
     let smoothed = output
         .table(Estimator::Smoother)
         .map(|t| Summary::of(&output, &t.records, 0.0));
-    (Summary::of(&output, &output.filter().records, 0.0), smoothed)
+    (
+        Summary::of(&output, &output.filter().records, 0.0),
+        smoothed,
+    )
 }
 
 fn final_errors(s: &Summary) -> (f64, f64) {
@@ -141,10 +144,14 @@ fn fresh_seeds_of_every_scenario() {
 fn the_smoother_improves_the_mean_error() {
     let scenario = load("scenarios/sphere.toml", &[]);
     let experiment = load_experiment(&scenario, None).unwrap();
-    let (filtered, smoothed) = summarise(&scenario, &experiment, RunOptions {
+    let (filtered, smoothed) = summarise(
+        &scenario,
+        &experiment,
+        RunOptions {
             smooth: true,
             ..RunOptions::default()
-        });
+        },
+    );
     let (f, s) = (filtered.truth.unwrap(), smoothed.unwrap().truth.unwrap());
     eprintln!(
         "sphere: mean centre error filtered {:.2} mm, smoothed {:.2} mm",

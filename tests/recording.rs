@@ -82,7 +82,12 @@ fn every_series_has_one_value_per_row_on_the_time_timeline() {
     }
     assert_eq!(rows(&temporal["/nis/value"]), n);
     // Projection events: one point per row that projected; the χ² bounds are two-point lines.
-    let events = output.filter().records.iter().filter(|r| r.projections > 0).count();
+    let events = output
+        .filter()
+        .records
+        .iter()
+        .filter(|r| r.projections > 0)
+        .count();
     assert!(events > 0);
     assert_eq!(rows(&temporal["/filter/projections"]), events);
     assert_eq!(rows(&temporal["/nis/lower95"]), 2);

@@ -475,7 +475,12 @@ fn log_scene(
         };
         let circles = rows
             .iter()
-            .map(|r| (screen(drawing::as_point(center(&r.state))), radius(&r.state)))
+            .map(|r| {
+                (
+                    screen(drawing::as_point(center(&r.state))),
+                    radius(&r.state),
+                )
+            })
             .collect();
         let table_times = TimeColumn::new_duration_secs("time", rows.iter().map(|r| r.t));
         circles_over_time(rec, &path, &style, circles, &table_times)?;

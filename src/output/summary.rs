@@ -66,12 +66,27 @@ impl Consistency {
             let outside = values.iter().filter(|v| **v < lo || **v > hi).count() as f64;
             Some((values.iter().sum::<f64>() / count, outside / count))
         };
-        let nis = stats(records.iter().filter_map(|r| r.nis).collect(), nis_lo, nis_hi);
-        let nees = stats(records.iter().filter_map(|r| r.nees).collect(), nees_lo, nees_hi);
+        let nis = stats(
+            records.iter().filter_map(|r| r.nis).collect(),
+            nis_lo,
+            nis_hi,
+        );
+        let nees = stats(
+            records.iter().filter_map(|r| r.nees).collect(),
+            nees_lo,
+            nees_hi,
+        );
         let settled = &records[records.len() / 2..];
-        let settled_nis = stats(settled.iter().filter_map(|r| r.nis).collect(), nis_lo, nis_hi);
-        let settled_nees =
-            stats(settled.iter().filter_map(|r| r.nees).collect(), nees_lo, nees_hi);
+        let settled_nis = stats(
+            settled.iter().filter_map(|r| r.nis).collect(),
+            nis_lo,
+            nis_hi,
+        );
+        let settled_nees = stats(
+            settled.iter().filter_map(|r| r.nees).collect(),
+            nees_lo,
+            nees_hi,
+        );
         Self {
             nis_mean: nis.map_or(0.0, |v| v.0),
             nis_outside95: nis.map_or(0.0, |v| v.1),
@@ -293,7 +308,14 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
             table.estimator,
             output.refinement.as_ref(),
         ) {
-            for key in ["scene", "steps", "projections", "runtime_s", "steps_per_second", "nis_mean"] {
+            for key in [
+                "scene",
+                "steps",
+                "projections",
+                "runtime_s",
+                "steps_per_second",
+                "nis_mean",
+            ] {
                 block.remove(key);
             }
             block.insert("initial".into(), states(&fit.initial));

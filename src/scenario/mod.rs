@@ -296,7 +296,10 @@ impl Validator<'_> {
         let search = match &f.search {
             Some(s) if *s.get_ref() == file::SearchFile::Off => {
                 if let Some(size) = &f.bank_size {
-                    return Err(self.err(size.span(), "filter.bank_size needs filter.search = \"bank\""));
+                    return Err(self.err(
+                        size.span(),
+                        "filter.bank_size needs filter.search = \"bank\"",
+                    ));
                 }
                 Search::Off
             }

@@ -77,6 +77,18 @@ pub fn project_sphere<const M: usize>(
     moved
 }
 
+/// Whether the sphere (d, θ, a) is physical: a > 0 and clear of every electrode,
+/// |c − p_i| > a + r_i (the filter's domain adds margins to this).
+pub fn sphere_is_clear<const M: usize>(probe: &Probe<M>, d: f64, theta: f64, a: f64) -> bool {
+    if !(a > 0.0 && d.is_finite() && theta.is_finite()) {
+        return false;
+    }
+    let center = Vector2::new(d * theta.cos(), d * theta.sin());
+    probe
+        .electrodes()
+        .all(|e| (center - e.position).norm() > a + e.radius)
+}
+
 /// Projects the walls so that every electrode is at least its radius inside both:
 /// dx ≥ max_i(X_i + r_i), dy ≥ max_i(Y_i + r_i); `true` if it moved. Since |X_i| ≤ |p_i|,
 /// walls beyond `reach` ([`probe_reach`]) need no rotation.

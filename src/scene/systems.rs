@@ -2,7 +2,7 @@
 //! has the state (d, θ, a); [`CornerSystem`] has (dx, dy, θc, d, θ, a). Both use the Euler
 //! process model of SPEC §3 and the measurement model of SPEC §2.
 
-use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls};
+use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::System;
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::{Corner, MeasurementModel, Pose, Sphere, wrap_angle};
@@ -113,7 +113,12 @@ impl<const M: usize> System<6, M> for CornerSystem<M> {
 }
 
 /// The object part (d, θ, a) at offset `o` of a state, moved from the first row to `pose`.
-fn transport_object<const N: usize>(x0: &SVector<f64, N>, x: &mut SVector<f64, N>, o: usize, pose: &Pose) {
+fn transport_object<const N: usize>(
+    x0: &SVector<f64, N>,
+    x: &mut SVector<f64, N>,
+    o: usize,
+    pose: &Pose,
+) {
     let world = Vector2::new(x0[o] * x0[o + 1].cos(), x0[o] * x0[o + 1].sin());
     let (d, theta) = polar_at(&world, pose);
     x[o] = d;
@@ -122,7 +127,12 @@ fn transport_object<const N: usize>(x0: &SVector<f64, N>, x: &mut SVector<f64, N
 }
 
 /// The object part at offset `o`, moved from `pose` back to the first row.
-fn transport_object_back<const N: usize>(x: &SVector<f64, N>, x0: &mut SVector<f64, N>, o: usize, pose: &Pose) {
+fn transport_object_back<const N: usize>(
+    x: &SVector<f64, N>,
+    x0: &mut SVector<f64, N>,
+    o: usize,
+    pose: &Pose,
+) {
     let sensor = Vector2::new(x[o] * x[o + 1].cos(), x[o] * x[o + 1].sin());
     let world = pose.sensor_to_world(&sensor);
     x0[o] = world.norm();
@@ -145,6 +155,10 @@ impl<const M: usize> StaticWorld<3, M> for SphereSystem<M> {
 
     fn object_offset(&self) -> usize {
         0
+    }
+
+    fn admissible(&self, x: &SVector<f64, 3>) -> bool {
+        sphere_is_clear(&self.model.probe, x[0], x[1], x[2])
     }
 }
 
@@ -174,5 +188,9 @@ impl<const M: usize> StaticWorld<6, M> for CornerSystem<M> {
 
     fn object_offset(&self) -> usize {
         3
+    }
+
+    fn admissible(&self, x: &SVector<f64, 6>) -> bool {
+        sphere_is_clear(&self.model.probe, x[3], x[4], x[5])
     }
 }

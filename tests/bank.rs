@@ -1,0 +1,273 @@
+//! The bank of hypotheses (issue 8): the result no longer depends on the first guess, a mirror
+//! image that fits as well is reported, and the object's first estimate may be left out.
+//! Every record here is simulated from its scenario (exact motion, seeded noise of 0.2 µA), so the
+//! truth is known exactly; the oracle is that truth.
+
+mod common;
+
+use assert_cmd::Command;
+use common::repo;
+use elocate::experiment::Experiment;
+use elocate::run::{RunOptions, RunOutput, position_error, run};
+use elocate::scenario::Scenario;
+use rayon::prelude::*;
+
+fn load(path: &str, overrides: &[String]) -> Scenario {
+    Scenario::load(&repo(path), overrides).expect("scenario")
+}
+
+fn simulated(path: &str) -> Experiment {
+    elocate::simulate::simulate(&load(path, &[]), None).expect("simulate")
+}
+
+fn reconstruct(path: &str, overrides: &[String], experiment: &Experiment) -> RunOutput {
+    run(&load(path, overrides), experiment, RunOptions::default()).expect("run")
+}
+
+/// The final centre error of the best hypothesis (the filter's table).
+fn final_error(output: &RunOutput) -> f64 {
+    let last = output.filter().records.last().unwrap();
+    let n = output.states();
+    position_error(output.scene, &last.state[..n], &last.truth.unwrap()[..n])
+}
+
+/// The final centre errors of every hypothesis that ran to the end.
+fn hypothesis_errors(output: &RunOutput) -> Vec<f64> {
+    let last = output.filter().records.last().unwrap();
+    let n = output.states();
+    let truth = &last.truth.unwrap()[..n];
+    output
+        .search
+        .as_ref()
+        .unwrap()
+        .hypotheses
+        .iter()
+        .filter(|h| h.pruned_at.is_none() && h.failure.is_none())
+        .map(|h| position_error(output.scene, &h.final_state, truth))
+        .collect()
+}
+
+fn set(key: &str, value: f64) -> String {
+    format!("{key}={value}")
+}
+
+#[test]
+fn a_symmetric_probe_started_on_the_wrong_side_is_ambiguous_with_one_hypothesis_on_the_truth() {
+    // The default probe is axial: mirror images give the same currents exactly.
+    let experiment = simulated("scenarios/sphere.toml");
+    let output = reconstruct(
+        "scenarios/sphere.toml",
+        &[set("filter.initial.theta", -0.494)],
+        &experiment,
+    );
+    let search = output.search.as_ref().unwrap();
+    assert!(search.ambiguous);
+    let (_, distance, deficit) = search.runner_up.unwrap();
+    assert!(distance > 0.1, "the mirror image is {distance} m away");
+    assert!(deficit.abs() < 1e-6, "mirror images fit equally: {deficit}");
+    let best = hypothesis_errors(&output)
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+    // Measured: 0.27 mm.
+    assert!(best < 3e-3, "closest hypothesis {best} m");
+}
+
+#[test]
+fn a_lateral_pair_resolves_the_mirror() {
+    let experiment = simulated("tests/data/lateral.toml");
+    let output = reconstruct("tests/data/lateral.toml", &[], &experiment);
+    assert!(!output.search.as_ref().unwrap().ambiguous);
+    // Measured: 0.12 mm, on the left (θ > 0) though the first estimate was on the right.
+    let error = final_error(&output);
+    assert!(error < 3e-3, "{error}");
+}
+
+#[test]
+fn in_a_corner_the_walls_resolve_the_mirror() {
+    let scenario = "scenarios/corner.toml";
+    let experiment = elocate::pipeline::load_experiment(&load(scenario, &[]), None).unwrap();
+    let output = reconstruct(scenario, &[set("filter.initial.theta", -0.40)], &experiment);
+    assert!(!output.search.as_ref().unwrap().ambiguous);
+    // Measured: 0.14 mm.
+    let error = final_error(&output);
+    assert!(error < 2e-3, "{error}");
+}
+
+/// From 30 poor first estimates of the sphere on a grid (d 0.35–0.60 m, θ −0.3–0.5 rad, the walls
+/// right), the bank ends within 2 mm from all 30 (measured 1.11 mm each: the grid search does not
+/// depend on the first estimate). The single filter of `search = "off"` ends within 2 mm from 1
+/// of the 30 (measured: 1.07 mm once, 8 mm to 0.77 m otherwise).
+#[test]
+fn from_thirty_poor_first_estimates_in_a_corner_at_least_29_end_within_2_mm() {
+    let path = "tests/data/corner-ahead.toml";
+    let experiment = simulated(path);
+    let starts: Vec<(f64, f64)> = (0..5)
+        .flat_map(|i| (0..6).map(move |j| (0.35 + 0.0625 * i as f64, -0.3 + 0.16 * j as f64)))
+        .collect();
+    let count = |search: &str| -> usize {
+        starts
+            .par_iter()
+            .filter(|(d, theta)| {
+                let overrides = [
+                    set("filter.initial.d", *d),
+                    set("filter.initial.theta", *theta),
+                    format!("filter.search={search}"),
+                ];
+                final_error(&reconstruct(path, &overrides, &experiment)) < 2e-3
+            })
+            .count()
+    };
+    let bank = count("bank");
+    assert!(bank >= 29, "{bank} of 30 within 2 mm");
+    let single = count("off");
+    assert!(single <= 3, "the single filter: {single} of 30");
+}
+
+#[test]
+fn without_an_object_initial_the_fixtures_are_found() {
+    // The corner: its walls break the mirror symmetry.
+    let corner = "scenarios/corner.toml";
+    let experiment = elocate::pipeline::load_experiment(&load(corner, &[]), None).unwrap();
+    let text = std::fs::read_to_string(repo(corner)).unwrap().replace(
+        "initial    = { dx = 0.40, dy = 0.20, theta_c = 0.1,   d = 0.20, theta = 0.40, a = 0.015 }",
+        "initial    = { dx = 0.40, dy = 0.20, theta_c = 0.1 }",
+    );
+    let scenario = Scenario::parse(&repo(corner), text, &[]).unwrap();
+    assert!(!scenario.filter.object_initial);
+    let output = run(&scenario, &experiment, RunOptions::default()).unwrap();
+    // Measured: 0.34 mm.
+    assert!(final_error(&output) < 2e-3, "{}", final_error(&output));
+    assert!(!output.search.as_ref().unwrap().ambiguous);
+
+    // The sphere and the cube pass the axial probe, which cannot tell left from right: the
+    // result is ambiguous, and one of the two mirror images is the truth.
+    for (path, line) in [
+        (
+            "scenarios/sphere.toml",
+            "initial    = { d = 0.146, theta = 0.494, a = 0.0105 }\n",
+        ),
+        (
+            "scenarios/cube.toml",
+            "initial    = { d = 0.145, theta = 0.498, a = 0.001 }\n",
+        ),
+    ] {
+        let original = std::fs::read_to_string(repo(path)).unwrap();
+        assert!(original.contains(line), "{path}");
+        let scenario = Scenario::parse(&repo(path), original.replace(line, ""), &[]).unwrap();
+        let experiment = elocate::pipeline::load_experiment(&scenario, None).unwrap();
+        let output = run(&scenario, &experiment, RunOptions::default()).unwrap();
+        let search = output.search.as_ref().unwrap();
+        assert!(search.ambiguous, "{path}");
+        let best = hypothesis_errors(&output)
+            .into_iter()
+            .fold(f64::INFINITY, f64::min);
+        // Measured: 0.27 mm (sphere), 0.41 mm (cube).
+        assert!(best < 2e-3, "{path}: {best}");
+    }
+}
+
+#[test]
+fn search_off_is_the_single_filter_from_the_initial() {
+    let path = "scenarios/sphere.toml";
+    let experiment = elocate::pipeline::load_experiment(&load(path, &[]), None).unwrap();
+    let off = reconstruct(path, &["filter.search=off".into()], &experiment);
+    assert!(off.search.is_none());
+    assert_eq!(off.tables.len(), 1);
+    let first = off.filter().records[0].state;
+    // The first row is updated from the scenario's initial (0.146, 0.494, 0.0105).
+    assert!(
+        (first[0] - 0.146).abs() < 0.05 && first[1] > 0.0,
+        "{first:?}"
+    );
+}
+
+fn elocate() -> Command {
+    Command::cargo_bin("elocate").unwrap()
+}
+
+#[test]
+fn a_partly_given_object_initial_is_rejected_naming_the_missing_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo("scenarios/sphere.toml"))
+        .unwrap()
+        .replace(
+            "initial    = { d = 0.146, theta = 0.494, a = 0.0105 }",
+            "initial    = { d = 0.146 }",
+        )
+        .replace("../fixtures/", &format!("{}/", repo("fixtures").display()));
+    let path = dir.path().join("partial.toml");
+    std::fs::write(&path, text).unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .arg("--no-recording")
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("partial.toml:")
+            && stderr.contains("filter.initial: missing states `theta`, `a`"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("out").exists());
+}
+
+#[test]
+fn the_bank_reports_its_hypotheses_and_the_sweep_table_its_verdict() {
+    let dir = tempfile::tempdir().unwrap();
+    elocate()
+        .arg("run")
+        .arg(repo("scenarios/corner.toml"))
+        .arg("--out")
+        .arg(dir.path())
+        .arg("--no-recording")
+        .assert()
+        .success();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["search"], "bank");
+    assert_eq!(summary["ambiguous"], false);
+    let hypotheses = summary["hypotheses"].as_array().unwrap();
+    assert!(hypotheses.len() >= 3);
+    let likelihoods: Vec<f64> = hypotheses
+        .iter()
+        .filter(|h| h.get("pruned_at").is_none())
+        .map(|h| h["log_likelihood"].as_f64().unwrap())
+        .collect();
+    assert!(
+        likelihoods.windows(2).all(|w| w[0] >= w[1]),
+        "{likelihoods:?}"
+    );
+    for h in hypotheses {
+        for key in ["initial", "final"] {
+            assert_eq!(h[key].as_object().unwrap().len(), 6);
+        }
+        assert!(h["nis_mean"].as_f64().unwrap() >= 0.0);
+    }
+    // The best hypothesis is the one estimates.csv holds.
+    assert_eq!(hypotheses[0]["final"], summary["final"]);
+
+    let table = dir.path().join("sweep.csv");
+    elocate()
+        .arg("sweep")
+        .arg(repo("scenarios/sphere.toml"))
+        .args(["--vary", "filter.initial.theta=0.494,-0.494"])
+        .arg("--out")
+        .arg(&table)
+        .assert()
+        .success();
+    let text = std::fs::read_to_string(&table).unwrap();
+    let mut rows = text.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    let (ambiguous, count) = (column("ambiguous"), column("hypotheses"));
+    for row in rows {
+        let cells: Vec<&str> = row.split(',').collect();
+        assert_eq!(cells[ambiguous], "true", "{row}");
+        assert!(cells[count].parse::<usize>().unwrap() >= 2, "{row}");
+    }
+}
