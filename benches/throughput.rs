@@ -1,6 +1,8 @@
 //! Criterion benchmarks (`cargo bench`): one UKF step (update + predict) of the sphere scene at
 //! L = 1 and L = 8 and of the corner scene at L = 8; a full run of a 25,001-row corner record
-//! (25 s at 1 kHz) with and without the recording; and sweep throughput at 1 and 2 jobs.
+//! (25 s at 1 kHz) with and without the recording; sweep throughput at 1 and 2 jobs; the bank
+//! of hypotheses against the single filter on each bundled scenario; and the static-world
+//! refinement of the corner fixture.
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use elocate::filter::{System, Ukf};
@@ -140,5 +142,62 @@ fn sweeps(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, ukf_steps, full_runs, sweeps);
+/// The bank of hypotheses against the single filter (`search = "off"`) on each bundled scenario,
+/// in process (parse and filter, no outputs): the budget is 10× one filter.
+fn bank_against_single_filter(c: &mut Criterion) {
+    let mut group = c.benchmark_group("bank_vs_single");
+    group.sample_size(10);
+    for name in ["sphere", "cube", "corner"] {
+        for search in ["off", "bank"] {
+            let s = scenario(
+                &format!("{name}.toml"),
+                &[&format!("filter.search={search}")],
+            );
+            let experiment = elocate::pipeline::load_experiment(&s, None).expect("fixture");
+            group.bench_function(format!("{name}_{search}"), |b| {
+                b.iter(|| {
+                    elocate::run::run(&s, &experiment, elocate::run::RunOptions::default())
+                        .expect("run")
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+/// The static-world refinement of the 2,501-row corner fixture, seeded by the filter's last
+/// estimate taken back to the first row (the budget is 50 ms).
+fn refinement(c: &mut Criterion) {
+    use elocate::world::StaticWorld;
+    let s = scenario("corner.toml", &["filter.search=off"]);
+    let experiment = elocate::pipeline::load_experiment(&s, None).expect("fixture");
+    let output =
+        elocate::run::run(&s, &experiment, elocate::run::RunOptions::default()).expect("run");
+    let system = CornerSystem::new(model(&s));
+    let poses = elocate::world::dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
+    let last = output.filter().records.last().expect("rows");
+    let x_last = SVector::<f64, 6>::from_column_slice(&last.state[..6]);
+    let seed = system.transport_back(&x_last, &poses[poses.len() - 1]);
+    let record = elocate::refine::Record {
+        poses: &poses,
+        experiment: &experiment,
+        inv_sd: SVector::<f64, 3>::from_fn(|i, _| 1.0 / s.filter.measurement_sd[i]),
+        rows: None,
+    };
+    let mut group = c.benchmark_group("refinement");
+    group.sample_size(20);
+    group.bench_function("corner_2501_rows", |b| {
+        b.iter(|| elocate::refine::fit(&system, &record, &seed).expect("fit"))
+    });
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    ukf_steps,
+    full_runs,
+    sweeps,
+    bank_against_single_filter,
+    refinement
+);
 criterion_main!(benches);

@@ -19,6 +19,9 @@ pub enum Command {
     Run(RunArgs),
     /// Write an input CSV with truth columns from a scenario's [simulate] and [truth] blocks.
     Simulate(SimulateArgs),
+    /// Fit per-receiver gains and noise levels to a recording without an object and write a
+    /// calibrated copy of the scenario.
+    Calibrate(CalibrateArgs),
     /// Run many variants of a scenario (parameter grids, seeds, CSVs) and write one row per run.
     Sweep(SweepArgs),
     /// Compare two estimates files row by row on matching t.
@@ -70,6 +73,23 @@ pub struct SimulateArgs {
     /// Noise seed (default: the scenario's simulate.seed).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Override a scenario key by its dotted path (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+}
+
+/// `elocate calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Scenario TOML of the probe (a corner's walls at its filter.initial).
+    #[arg(value_name = "SCENARIO")]
+    pub scenario: PathBuf,
+    /// The recording without an object: free water, or the walls alone.
+    #[arg(long, value_name = "NO_OBJECT.csv")]
+    pub data: PathBuf,
+    /// The calibrated scenario to write.
+    #[arg(long, value_name = "CALIBRATED.toml")]
+    pub out: PathBuf,
     /// Override a scenario key by its dotted path (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,

@@ -1,7 +1,7 @@
 //! The commands behind the command line: each turns parsed arguments into library calls and
 //! prints what a user needs to see. Errors go back to `main` with their exit code.
 
-use crate::cli::{Command, CompareArgs, RunArgs, SimulateArgs, SweepArgs};
+use crate::cli::{CalibrateArgs, Command, CompareArgs, RunArgs, SimulateArgs, SweepArgs};
 use anyhow::Result;
 use elocate::error::{Error, InputError, Location};
 use elocate::output::{StagedFiles, experiment_csv};
@@ -14,6 +14,7 @@ pub fn dispatch(cli: crate::cli::Cli) -> Result<i32, Error> {
     match cli.command {
         Command::Run(args) => run(args),
         Command::Simulate(args) => simulate(args),
+        Command::Calibrate(args) => calibrate(args),
         Command::Sweep(args) => sweep(args),
         Command::Compare(args) => compare(args),
     }
@@ -90,8 +91,12 @@ fn report(report: &RunReport) {
         );
     }
     println!(
-        "  NIS mean {:.3}, projections {}, missing rows {}",
-        s.nis_mean, s.projections, report.missing_rows
+        "  NIS mean {:.3}, projections {}, rows without currents {}, partial rows {}, missing cells {}",
+        s.nis_mean,
+        s.projections,
+        report.missing.rows,
+        report.missing.partial_rows,
+        report.missing.cells
     );
     if report.repairs > 0 {
         eprintln!(
@@ -225,6 +230,39 @@ fn simulate(args: SimulateArgs) -> Result<i32, Error> {
         experiment.rows(),
         args.out.display()
     );
+    Ok(0)
+}
+
+fn calibrate(args: CalibrateArgs) -> Result<i32, Error> {
+    let scenario = Scenario::load(&args.scenario, &args.overrides)?;
+    let experiment = elocate::experiment::read_experiment(&args.data, scenario.receivers(), &[])?;
+    let calibration = elocate::calibrate::calibrate(&scenario, &experiment)?;
+    let text = std::fs::read_to_string(&args.scenario).map_err(|source| InputError::Read {
+        path: args.scenario.clone(),
+        source,
+    })?;
+    let calibrated = elocate::calibrate::calibrated_scenario(&scenario, &text, &calibration)?;
+    // The written file must be a valid scenario of its own.
+    Scenario::parse(&args.out, calibrated.clone(), &[])?;
+    let mut staged = StagedFiles::new();
+    staged.write(&args.out, calibrated.as_bytes())?;
+    staged.commit()?;
+    println!(
+        "{}: {} rows without an object → {}",
+        args.data.display(),
+        calibration.rows,
+        args.out.display()
+    );
+    for a in 0..calibration.gains.len() {
+        println!(
+            "  i{}: gain {:.6} ± {:.6}, noise σ {:.4e} A, residual variance / white {:.3}",
+            a + 1,
+            calibration.gains[a],
+            calibration.gain_se[a],
+            calibration.noise_sd[a],
+            calibration.structure[a]
+        );
+    }
     Ok(0)
 }
 

@@ -1,6 +1,7 @@
 //! Input CSVs (SPEC §5): a header row, the columns `t, v, omega, i1 … im` in any order, optional
 //! truth columns `true_<state>`, and any other column ignored (and reported to the caller, which
-//! names them once on stderr). An empty or NaN current makes its row a missing measurement.
+//! names them once on stderr). An empty or NaN current is a missing cell: the filter updates with
+//! the receivers that are present, and a row with none only predicts.
 
 use crate::error::{InputError, Location};
 use std::path::{Path, PathBuf};
@@ -18,7 +19,8 @@ pub struct Experiment {
     pub omega: Vec<f64>,
     /// Number of receivers m.
     pub receivers: usize,
-    /// Currents, row-major (rows × m); a missing row holds NaN and is never handed to the filter.
+    /// Currents, row-major (rows × m); a missing cell holds NaN and is never handed to the
+    /// filter.
     pub currents: Vec<f64>,
     /// Per row: whether all of its currents are present.
     pub measured: Vec<bool>,
@@ -46,9 +48,26 @@ impl Experiment {
         Some(&truth[k * n..(k + 1) * n])
     }
 
-    /// Number of rows without a measurement.
+    /// Row k's currents with missing cells as NaN, whatever is present.
+    pub fn cells(&self, k: usize) -> &[f64] {
+        &self.currents[k * self.receivers..(k + 1) * self.receivers]
+    }
+
+    /// Number of rows that lack at least one current (rows not wholly measured).
     pub fn missing(&self) -> usize {
         self.measured.iter().filter(|m| !**m).count()
+    }
+
+    /// Number of rows without any current: predicted only.
+    pub fn rows_without_currents(&self) -> usize {
+        (0..self.rows())
+            .filter(|&k| self.cells(k).iter().all(|v| v.is_nan()))
+            .count()
+    }
+
+    /// Number of missing current cells over the whole record.
+    pub fn missing_cells(&self) -> usize {
+        self.currents.iter().filter(|v| v.is_nan()).count()
     }
 }
 
@@ -263,13 +282,7 @@ pub fn parse_experiment(
         experiment.t.push(t);
         experiment.v.push(v);
         experiment.omega.push(omega);
-        if complete {
-            experiment.currents.extend_from_slice(&currents);
-        } else {
-            experiment
-                .currents
-                .extend(std::iter::repeat_n(f64::NAN, receivers));
-        }
+        experiment.currents.extend_from_slice(&currents);
         experiment.measured.push(complete);
         if let Some(all) = experiment.truth.as_mut() {
             all.extend_from_slice(&truth);

@@ -5,6 +5,7 @@
 #[macro_use]
 pub mod dispatch;
 pub mod bank;
+pub mod calibrate;
 pub mod compare;
 pub mod error;
 pub mod experiment;

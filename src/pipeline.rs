@@ -57,8 +57,8 @@ pub struct RunReport {
     pub ignored_columns: Vec<String>,
     /// Covariance repairs made.
     pub repairs: u64,
-    /// Rows without a measurement.
-    pub missing_rows: usize,
+    /// What the record lacks.
+    pub missing: crate::run::MissingCounts,
 }
 
 /// The CSV a scenario runs on: `--data`, else its `data` key.
@@ -139,7 +139,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         summary,
         ignored_columns: experiment.ignored.clone(),
         repairs: output.repairs,
-        missing_rows: experiment.missing(),
+        missing: output.missing,
     })
 }
 

@@ -31,7 +31,8 @@ pub enum RefineError {
     Singular,
 }
 
-/// The record a fit reads: the sensor's poses, the measurements and 1/σ per receiver.
+/// The record a fit reads: the sensor's poses, the measurements and 1/σ per receiver. A missing
+/// cell is left out of the fit; the row's other receivers stay in.
 pub struct Record<'a, const M: usize> {
     /// Pose of the sensor at each row, relative to the first row.
     pub poses: &'a [Pose],
@@ -44,16 +45,21 @@ pub struct Record<'a, const M: usize> {
 }
 
 impl<const M: usize> Record<'_, M> {
-    fn measured(&self) -> impl Iterator<Item = (usize, SVector<f64, M>)> + '_ {
+    /// The rows with any current: (k, z with zeros in its missing cells, 1/σ with zeros there).
+    fn measured(&self) -> impl Iterator<Item = (usize, SVector<f64, M>, SVector<f64, M>)> + '_ {
         let all = self.rows.is_none().then_some(0..self.poses.len());
         let listed = self.rows.map(|rows| rows.iter().copied());
         all.into_iter()
             .flatten()
             .chain(listed.into_iter().flatten())
             .filter_map(|k| {
-                self.experiment
-                    .currents(k)
-                    .map(|z| (k, SVector::<f64, M>::from_column_slice(z)))
+                crate::run::present::<M>(self.experiment, k).map(|(z, mask)| {
+                    let weights =
+                        SVector::<f64, M>::from_fn(
+                            |j, _| if mask[j] { self.inv_sd[j] } else { 0.0 },
+                        );
+                    (k, z, weights)
+                })
             })
     }
 }
@@ -128,9 +134,9 @@ fn cost<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     x0: &SVector<f64, N>,
 ) -> Result<f64, usize> {
     let mut total = 0.0;
-    for (k, z) in record.measured() {
+    for (k, z, weights) in record.measured() {
         let zc = predicted(system, x0, &record.poses[k]).ok_or(k)?;
-        total += (z - zc).component_mul(&record.inv_sd).norm_squared();
+        total += (z - zc).component_mul(&weights).norm_squared();
     }
     Ok(total)
 }
@@ -146,11 +152,11 @@ fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     let mut g = SVector::<f64, N>::zeros();
     let mut total = 0.0;
     let mut rows = 0;
-    for (k, z) in record.measured() {
+    for (k, z, weights) in record.measured() {
         let pose = &record.poses[k];
         let zc = predicted(system, x0, pose).ok_or(k)?;
-        let r = (z - zc).component_mul(&record.inv_sd);
-        let j = jacobian(system, x0, pose, &record.inv_sd).ok_or(k)?;
+        let r = (z - zc).component_mul(&weights);
+        let j = jacobian(system, x0, pose, &weights).ok_or(k)?;
         a += j.transpose() * j;
         g += j.transpose() * r;
         total += r.norm_squared();
@@ -167,8 +173,8 @@ pub fn fisher_information<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 ) -> Result<SMatrix<f64, N, N>, RefineError> {
     let mut a = SMatrix::<f64, N, N>::zeros();
     let mut rows = 0;
-    for (k, _) in record.measured() {
-        let j = jacobian(system, x0, &record.poses[k], &record.inv_sd)
+    for (k, _, weights) in record.measured() {
+        let j = jacobian(system, x0, &record.poses[k], &weights)
             .ok_or(RefineError::SeedOutsideDomain(k))?;
         a += j.transpose() * j;
         rows += 1;

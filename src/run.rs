@@ -168,6 +168,30 @@ pub struct CrlbReport {
     pub at: &'static str,
 }
 
+/// What the record lacks, counted apart: rows without any current (predicted only), rows with
+/// some currents missing (updated with the others), and missing cells in all.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MissingCounts {
+    /// Rows without any current.
+    pub rows: usize,
+    /// Rows with some, but not all, currents.
+    pub partial_rows: usize,
+    /// Missing current cells.
+    pub cells: usize,
+}
+
+impl MissingCounts {
+    /// The counts of an experiment.
+    pub fn of(experiment: &Experiment) -> Self {
+        let rows = experiment.rows_without_currents();
+        Self {
+            rows,
+            partial_rows: experiment.missing() - rows,
+            cells: experiment.missing_cells(),
+        }
+    }
+}
+
 /// Everything a run produced.
 #[derive(Debug, Clone)]
 pub struct RunOutput {
@@ -190,6 +214,8 @@ pub struct RunOutput {
     pub projections: u64,
     /// Covariance repairs, by the filter.
     pub repairs: u64,
+    /// What the record lacks.
+    pub missing: MissingCounts,
     /// Wall-clock seconds of the estimators.
     pub filter_seconds: f64,
     /// Cube side, for a/side.
@@ -264,6 +290,22 @@ fn padded<const N: usize>(x: &SVector<f64, N>) -> [f64; MAX_STATES] {
     s
 }
 
+/// Row k's currents with zeros in the missing cells and which receivers are present; `None`
+/// when no receiver is.
+pub(crate) fn present<const M: usize>(
+    experiment: &Experiment,
+    k: usize,
+) -> Option<(SVector<f64, M>, [bool; M])> {
+    let cells = experiment.cells(k);
+    let mask: [bool; M] = std::array::from_fn(|j| cells[j].is_finite());
+    mask.iter().any(|p| *p).then(|| {
+        (
+            SVector::<f64, M>::from_fn(|j, _| if mask[j] { cells[j] } else { 0.0 }),
+            mask,
+        )
+    })
+}
+
 /// One row of the filter (SPEC §4): update with row k's currents (or predict the measurement of
 /// a missing row), keep the posterior, then predict to row k + 1 with row k's controls.
 /// Returns the innovation, the posterior x_k and P_k, and the prediction (none for the last row).
@@ -286,8 +328,8 @@ pub(crate) fn filter_row<const N: usize, const M: usize, S>(
 where
     S: System<N, M, Control = Control>,
 {
-    let innovation = match experiment.currents(k) {
-        Some(z) => ukf.update(system, &SVector::<f64, M>::from_column_slice(z))?,
+    let innovation = match present::<M>(experiment, k) {
+        Some((z, mask)) => ukf.update_present(system, &z, &mask)?,
         None => ukf.predict_measurement(system)?,
     };
     let (x, p) = (ukf.x, ukf.p);
@@ -331,9 +373,10 @@ fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     predicted: &SVector<f64, M>,
     nis: Option<f64>,
 ) -> StepRecord {
-    let measured = experiment.currents(k).map(|z| {
+    // The row's currents as measured, a missing cell as NaN (sinks skip it; none is written).
+    let measured = present::<M>(experiment, k).map(|_| {
         let mut m = [0.0; MAX_RECEIVERS];
-        m[..M].copy_from_slice(z);
+        m[..M].copy_from_slice(experiment.cells(k));
         m
     });
     let truth = experiment.truth(k);
@@ -376,10 +419,10 @@ fn residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system.project(&mut projected);
     match system.observe(&projected) {
         Some(h) => {
-            let nis = experiment.currents(k).map(|z| {
-                (SVector::<f64, M>::from_column_slice(z) - h)
-                    .component_mul(inv_sd)
-                    .norm_squared()
+            let nis = present::<M>(experiment, k).map(|(z, mask)| {
+                let weights =
+                    SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
+                (z - h).component_mul(&weights).norm_squared()
             });
             (h, nis)
         }
@@ -648,6 +691,7 @@ where
         crlb,
         projections: pass.projections,
         repairs: pass.repairs,
+        missing: MissingCounts::of(experiment),
         filter_seconds: started.elapsed().as_secs_f64(),
         side: scenario.side,
         electrodes: scenario.electrodes.clone(),

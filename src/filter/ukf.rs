@@ -304,15 +304,41 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         system: &S,
         z: &SVector<f64, M>,
     ) -> Result<Innovation<M>, FilterError> {
+        self.update_present(system, z, &[true; M])
+    }
+
+    /// Measurement update with the receivers that are `present` only (a channel dropped by its
+    /// amplifier is not a dropped row): the missing channels' rows and columns of S become the
+    /// identity, their columns of C and their innovations zero, so that K, the posterior and the
+    /// NIS are exactly those of the update with the present channels alone. With none present
+    /// it only returns the measurement prediction.
+    pub fn update_present<S: System<N, M>>(
+        &mut self,
+        system: &S,
+        z: &SVector<f64, M>,
+        present: &[bool; M],
+    ) -> Result<Innovation<M>, FilterError> {
+        let count = present.iter().filter(|p| **p).count();
+        if count == 0 {
+            return self.predict_measurement(system);
+        }
         let (sigma, zhat, s, dp, dm) = self.measurement_prediction(system)?;
         let w = self.weights;
         // C = Σ Wc (χ_i − x̄)(Z_i − ẑ)ᵀ; χ_{±i} − x̄ = ±γL_i and the centre term vanishes.
-        let c = sigma.offsets * (dp - dm).transpose() * w.wi;
-        let cholesky = s
+        let mut c = sigma.offsets * (dp - dm).transpose() * w.wi;
+        let mut s_present = s;
+        let mut innovation = z - zhat;
+        for j in (0..M).filter(|&j| !present[j]) {
+            c.column_mut(j).fill(0.0);
+            s_present.row_mut(j).fill(0.0);
+            s_present.column_mut(j).fill(0.0);
+            s_present[(j, j)] = 1.0;
+            innovation[j] = 0.0;
+        }
+        let cholesky = s_present
             .cholesky()
             .ok_or(FilterError::NotPositiveDefinite("innovation"))?;
         let gain = cholesky.solve(&c.transpose()).transpose();
-        let innovation = z - zhat;
         let nis = innovation.dot(&cholesky.solve(&innovation));
         let mut x = self.x + gain * innovation;
         if system.project(&mut x) {
@@ -324,7 +350,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
                 x[i] = wrap_angle(x[i]);
             }
         }
-        let mut p = self.p - gain * s * gain.transpose();
+        let mut p = self.p - gain * s_present * gain.transpose();
         symmetrize(&mut p);
         if !all_finite(&x) || !all_finite(&p) || !nis.is_finite() {
             return Err(FilterError::NonFinite("posterior"));
@@ -332,9 +358,10 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         self.x = x;
         self.p = p;
         self.keep_sigma_points_inside(system);
-        // log det S = 2 Σ log L_ii of its Cholesky factor.
+        // log det S over the present channels = 2 Σ log L_ii (the identity block adds nothing).
         let log_det: f64 = cholesky.l().diagonal().iter().map(|v| 2.0 * v.ln()).sum();
-        let log_likelihood = -0.5 * (nis + log_det + M as f64 * (2.0 * std::f64::consts::PI).ln());
+        let log_likelihood =
+            -0.5 * (nis + log_det + count as f64 * (2.0 * std::f64::consts::PI).ln());
         Ok(Innovation {
             predicted: zhat,
             covariance: s,

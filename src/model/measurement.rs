@@ -78,6 +78,8 @@ pub struct MeasurementModel<const M: usize> {
     pub object_conductivity: ObjectConductivity,
     /// Multipole order L.
     pub order: usize,
+    /// Per-receiver amplifier gains g_a: the measured current is g_a I_a (1 for an ideal probe).
+    pub gains: SVector<f64, M>,
     kappa: [f64; MAX_MULTIPOLE_ORDER],
     bonnet: ([f64; MAX_MULTIPOLE_ORDER], [f64; MAX_MULTIPOLE_ORDER]),
     free_space: SMatrix<f64, M, M>,
@@ -105,6 +107,7 @@ impl<const M: usize> MeasurementModel<M> {
             voltage,
             object_conductivity,
             order,
+            gains: SVector::repeat(1.0),
             kappa,
             bonnet,
             free_space,
@@ -143,13 +146,21 @@ impl<const M: usize> MeasurementModel<M> {
         r
     }
 
-    /// I = R⁻¹ (U·1); `None` if R is not positive definite (a geometry far outside the model's domain).
+    /// The same model read through receivers of the given gains.
+    pub fn with_gains(mut self, gains: SVector<f64, M>) -> Self {
+        self.gains = gains;
+        self
+    }
+
+    /// The currents as the receivers read them, g ⊙ R⁻¹ (U·1); `None` if R is not positive
+    /// definite (a geometry far outside the model's domain).
     pub fn currents(
         &self,
         sphere: Option<&Sphere>,
         corner: Option<&Corner>,
     ) -> Option<SVector<f64, M>> {
         currents_from_resistance(self.resistance(sphere, corner), self.voltage)
+            .map(|i| i.component_mul(&self.gains))
     }
 
     /// The basal currents: no object, no walls.

@@ -246,6 +246,7 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
         let measured: Vec<(f64, f64)> = records
             .iter()
             .filter_map(|r| r.measured.map(|m| (r.t, m[k])))
+            .filter(|(_, v)| v.is_finite())
             .collect();
         let measured_times = TimeColumn::new_duration_secs("time", measured.iter().map(|m| m.0));
         series(

@@ -330,6 +330,9 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
         }
         object.insert(table.estimator.label(), block);
     }
+    object.insert("missing_rows".into(), json!(output.missing.rows));
+    object.insert("partial_rows".into(), json!(output.missing.partial_rows));
+    object.insert("missing_cells".into(), json!(output.missing.cells));
     if let Some(crlb) = &output.crlb {
         object.insert(
             "crlb".into(),

@@ -38,6 +38,8 @@ pub struct MediumFile {
 pub struct SensorFile {
     pub voltage: Spanned<f64>,
     pub electrodes: Spanned<Vec<Spanned<ElectrodeFile>>>,
+    #[serde(default)]
+    pub gains: Option<Spanned<Vec<f64>>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -129,6 +129,8 @@ pub struct Scenario {
     pub voltage: f64,
     /// Electrodes, E0 first.
     pub electrodes: Vec<Electrode>,
+    /// Per-receiver gains (`[sensor] gains`, default 1): predicted currents are multiplied by them.
+    pub gains: Vec<f64>,
     /// Object conductivity γs.
     pub object_conductivity: ObjectConductivity,
     /// Cube side (scene `cube`).
@@ -199,7 +201,8 @@ impl Scenario {
             self.voltage,
             self.object_conductivity,
             self.multipole_order,
-        ))
+        )
+        .with_gains(SVector::from_column_slice(&self.gains)))
     }
 }
 
@@ -250,6 +253,7 @@ impl Validator<'_> {
         let medium_conductivity = self.positive(&raw.medium.conductivity, "medium.conductivity")?;
         let voltage = self.positive(&raw.sensor.voltage, "sensor.voltage")?;
         let electrodes = self.electrodes(&raw.sensor.electrodes)?;
+        let gains = self.gains(raw.sensor.gains.as_ref(), electrodes.len() - 1)?;
 
         let (object_conductivity, side) = match &raw.object {
             None => (ObjectConductivity::Finite(0.0), None),
@@ -407,6 +411,7 @@ impl Validator<'_> {
             medium_conductivity,
             voltage,
             electrodes,
+            gains,
             object_conductivity,
             side,
             multipole_order,
@@ -424,6 +429,33 @@ impl Validator<'_> {
             truth,
             simulate,
         })
+    }
+
+    fn gains(
+        &self,
+        raw: Option<&Spanned<Vec<f64>>>,
+        receivers: usize,
+    ) -> Result<Vec<f64>, InputError> {
+        let Some(raw) = raw else {
+            return Ok(vec![1.0; receivers]);
+        };
+        let gains = raw.get_ref();
+        if gains.len() != receivers {
+            return Err(self.err(
+                raw.span(),
+                format!(
+                    "sensor.gains needs one value per receiver ({receivers}), got {}",
+                    gains.len()
+                ),
+            ));
+        }
+        if let Some(bad) = gains.iter().find(|g| !(g.is_finite() && **g > 0.0)) {
+            return Err(self.err(
+                raw.span(),
+                format!("sensor.gains must be positive and finite, got {bad}"),
+            ));
+        }
+        Ok(gains.clone())
     }
 
     fn electrodes(
