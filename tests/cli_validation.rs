@@ -517,13 +517,17 @@ fn empty_and_nan_currents_are_missing_measurements_and_extra_columns_are_named_o
     let original = std::fs::read_to_string(repo("fixtures/sphere.csv")).unwrap();
     let mut lines: Vec<String> = original.lines().map(|l| format!("{l},x")).collect();
     lines[0] = lines[0].replace(",x", ",comment");
-    for (k, line) in lines.iter_mut().enumerate().take(260).skip(200) {
+    // Rows 200–259 lose every current (empty or NaN), rows 300–309 only their second one.
+    for (k, line) in lines.iter_mut().enumerate().take(310).skip(200) {
         let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
-        fields[4] = if k % 2 == 0 {
-            String::new()
-        } else {
-            "NaN".into()
-        };
+        let blank = if k % 2 == 0 { "" } else { "NaN" };
+        if k < 260 {
+            for field in &mut fields[3..6] {
+                *field = blank.into();
+            }
+        } else if k >= 300 {
+            fields[4] = blank.into();
+        }
         *line = fields.join(",");
     }
     let csv = dir.path().join("gappy.csv");
@@ -533,10 +537,14 @@ fn empty_and_nan_currents_are_missing_measurements_and_extra_columns_are_named_o
     assert_eq!(output.status.code(), Some(0), "{stderr}");
     assert_eq!(stderr.matches("comment").count(), 1, "{stderr}");
     let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(stdout.contains("missing rows 60"), "{stdout}");
+    assert!(
+        stdout.contains("rows without currents 60, partial rows 10, missing cells 190"),
+        "{stdout}"
+    );
     let estimates = std::fs::read_to_string(dir.path().join("out/estimates.csv")).unwrap();
     assert!(!estimates.to_lowercase().contains("nan"));
-    // Rows without a measurement have an empty NIS cell; the others a number.
+    // Rows without a measurement have an empty NIS cell; the others, partial ones included, a
+    // number.
     let nis_column = estimates
         .lines()
         .next()
