@@ -304,6 +304,28 @@ fn an_initial_sphere_overlapping_an_electrode_is_an_error() {
     );
 }
 
+/// The filter's domain keeps the sphere 1 mm clear of every electrode, |c − p_i| ≥ a + r_i +
+/// 1 mm; validation applies the same rule to the initial estimate. E3 is at x = 0.1 m, r = 8.9 mm.
+#[test]
+fn an_initial_sphere_closer_than_the_domain_allows_is_an_error() {
+    // a = 10 mm on the axis: d = 0.1 + 0.0189 + 0.0005 is 0.5 mm clear of E3.
+    assert_scenario_error(
+        &[(
+            "initial    = { d = 0.146, theta = 0.494, a = 0.0105 }",
+            "initial    = { d = 0.1194, theta = 0.0, a = 0.01 }",
+        )],
+        15,
+        "the sphere is only 0.50 mm clear of electrode E3; the filter needs at least 1 mm",
+    );
+    // 1.5 mm clear is inside the domain.
+    let text = BASE.replace(
+        "initial    = { d = 0.146, theta = 0.494, a = 0.0105 }",
+        "initial    = { d = 0.1204, theta = 0.0, a = 0.01 }",
+    );
+    elocate::scenario::Scenario::parse(Path::new("scenario.toml"), text, &[])
+        .expect("1.5 mm clear is valid");
+}
+
 const CORNER: &str = r#"scene = "corner"
 [medium]
 conductivity = 0.04
@@ -622,7 +644,12 @@ fn a_numerical_failure_exits_1_naming_the_row_and_time() {
     let (code, stderr) = run(
         dir.path(),
         &path,
-        &["--set", "filter.initial_sd.d=1e200", "--set", "filter.search=off"],
+        &[
+            "--set",
+            "filter.initial_sd.d=1e200",
+            "--set",
+            "filter.search=off",
+        ],
     );
     assert_eq!(code, 1, "{stderr}");
     assert!(

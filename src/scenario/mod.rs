@@ -9,7 +9,7 @@ pub use source::ScenarioSource;
 use crate::error::{InputError, Location};
 use crate::filter::{SigmaWeights, Ukf};
 use crate::model::{Corner, Electrode, MeasurementModel, ObjectConductivity, Probe, Sphere};
-use crate::scene::SceneKind;
+use crate::scene::{SceneKind, domain};
 use file::{MeasurementSdFile, ScenarioFile, StateTable};
 use nalgebra::{SMatrix, SVector};
 use serde::Deserialize;
@@ -296,7 +296,10 @@ impl Validator<'_> {
         let search = match &f.search {
             Some(s) if *s.get_ref() == file::SearchFile::Off => {
                 if let Some(size) = &f.bank_size {
-                    return Err(self.err(size.span(), "filter.bank_size needs filter.search = \"bank\""));
+                    return Err(self.err(
+                        size.span(),
+                        "filter.bank_size needs filter.search = \"bank\"",
+                    ));
                 }
                 Search::Off
             }
@@ -348,13 +351,16 @@ impl Validator<'_> {
             ));
         }
 
-        let check_state =
-            |table: &StateTable, state: &[f64], what: &str| -> Result<(), InputError> {
-                self.physical_state(scene, &electrodes, state)
-                    .map_err(|rule| self.err(table.span(), format!("{what}: {rule}")))
-            };
+        let check_state = |table: &StateTable,
+                           state: &[f64],
+                           what: &str,
+                           domain: bool|
+         -> Result<(), InputError> {
+            self.physical_state(scene, &electrodes, state, domain)
+                .map_err(|rule| self.err(table.span(), format!("{what}: {rule}")))
+        };
         if object_initial && let Some(table) = &f.initial {
-            check_state(table, &initial, "filter.initial")?;
+            check_state(table, &initial, "filter.initial", true)?;
         }
 
         let truth = match &raw.truth {
@@ -383,7 +389,7 @@ impl Validator<'_> {
                         ),
                     ));
                 }
-                check_state(&t.initial, &state, "truth.initial")?;
+                check_state(&t.initial, &state, "truth.initial", false)?;
                 Some(state)
             }
         };
@@ -619,12 +625,16 @@ impl Validator<'_> {
     }
 
     /// The physical rules for an initial or true state: d > 0, a > 0, the sphere clear of every
-    /// electrode, and (corner) every electrode at least its radius inside both walls.
+    /// electrode, and (corner) every electrode at least its radius inside both walls. With
+    /// `domain` (the filter's initial estimate) the sphere must also lie in the filter's domain,
+    /// |c − p_i| ≥ a + r_i + 1 mm ([`domain::min_electrode_distance`]), the rule the filter
+    /// projects onto; a true state need only not overlap an electrode.
     fn physical_state(
         &self,
         scene: SceneKind,
         electrodes: &[Electrode],
         state: &[f64],
+        domain: bool,
     ) -> Result<(), String> {
         let o = scene.sphere_offset();
         let (d, theta, a) = (state[o], state[o + 1], state[o + 2]);
@@ -640,6 +650,15 @@ impl Validator<'_> {
             if distance <= a + e.radius {
                 return Err(format!(
                     "the sphere (centre {distance:.4} m from E{i}) overlaps electrode E{i}"
+                ));
+            }
+            let needed = domain::min_electrode_distance(a, e.radius);
+            if domain && distance < needed {
+                return Err(format!(
+                    "the sphere is only {:.2} mm clear of electrode E{i}; the filter needs at least {} mm (|c − p_i| ≥ a + r_i + {} mm)",
+                    (distance - a - e.radius) * 1e3,
+                    domain::ELECTRODE_CLEARANCE * 1e3,
+                    domain::ELECTRODE_CLEARANCE * 1e3,
                 ));
             }
         }

@@ -13,6 +13,13 @@ pub const ELECTRODE_CLEARANCE: f64 = 1e-3;
 /// Smallest distance d from the sensor origin to the sphere centre (m).
 pub const MIN_DISTANCE: f64 = 1e-3;
 
+/// The smallest distance |c − p_i| the domain allows between the centre of a sphere of radius
+/// `a` and an electrode of radius `electrode_radius`: a + r_i + [`ELECTRODE_CLEARANCE`]. The one
+/// rule of both [`project_sphere`] and the validation of a scenario's initial state.
+pub fn min_electrode_distance(a: f64, electrode_radius: f64) -> f64 {
+    a + electrode_radius + ELECTRODE_CLEARANCE
+}
+
 /// max_i(|p_i| + r_i) + 1 mm: a sphere with d − a beyond this cannot touch any electrode
 /// (|c − p_i| ≥ d − |p_i|), so [`project_sphere`] needs no trigonometry for it.
 pub fn probe_reach<const M: usize>(probe: &Probe<M>) -> f64 {
@@ -53,7 +60,7 @@ pub fn project_sphere<const M: usize>(
         for e in probe.electrodes() {
             let offset = center - e.position;
             let distance = offset.norm();
-            let needed = *a + e.radius + ELECTRODE_CLEARANCE;
+            let needed = min_electrode_distance(*a, e.radius);
             if distance < needed {
                 let direction = if distance > 1e-12 {
                     offset / distance
