@@ -1,7 +1,7 @@
 //! The UKF against an independent implementation: filterpy's UKF of the same model at α = 1e-3
 //! on the sphere fixture (fixtures/reference/filterpy-sphere-alpha1e-3.csv, provenance in that
-//! folder's README). Every row's estimate and standard deviation must agree to 1 % of the
-//! standard deviation; measured: 3e-4 of it.
+//! folder's README). Every row's estimate and standard deviation must agree to 8e-4 of the
+//! standard deviation; measured: 2.9e-4 of it (the bound leaves a margin of about 2.75×).
 
 mod common;
 
@@ -14,7 +14,10 @@ use elocate::scenario::Scenario;
 fn estimates_and_standard_deviations_match_filterpy_at_every_row() {
     let scenario = Scenario::load(
         &repo("scenarios/sphere.toml"),
-        &["filter.alpha=1e-3".to_string(), "filter.search=off".to_string()],
+        &[
+            "filter.alpha=1e-3".to_string(),
+            "filter.search=off".to_string(),
+        ],
     )
     .unwrap();
     let experiment = load_experiment(&scenario, None).unwrap();
@@ -38,5 +41,5 @@ fn estimates_and_standard_deviations_match_filterpy_at_every_row() {
         }
     }
     eprintln!("worst disagreement with filterpy: {worst:.2e} of the standard deviation");
-    assert!(worst < 0.01, "{worst}");
+    assert!(worst < 8e-4, "{worst}");
 }
