@@ -1,6 +1,7 @@
 //! The command line (SPEC §7), declared with clap's derive API.
 
 use clap::{Args, Parser, Subcommand};
+use elocate::compare::Tolerance;
 use std::path::PathBuf;
 
 /// Offline UKF reconstruction of small objects and walls from active electrolocation recordings.
@@ -114,6 +115,6 @@ pub struct CompareArgs {
     #[arg(value_name = "REFERENCE.csv")]
     pub reference: PathBuf,
     /// Absolute tolerance of a column, e.g. d=1e-4 (repeatable; states default to 1e-9).
-    #[arg(long = "tol", value_name = "STATE=ABS")]
-    pub tolerances: Vec<String>,
+    #[arg(long = "tol", value_name = "STATE=ABS", value_parser = clap::value_parser!(Tolerance))]
+    pub tolerances: Vec<Tolerance>,
 }

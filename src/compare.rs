@@ -1,8 +1,11 @@
 //! `elocate compare`: two estimates files checked row by row on matching `t`, column by column
 //! with absolute tolerances. The default tolerance of a column is 1e-9 · max(1, |reference|);
-//! `--tol NAME=ABS` sets one column's, and `--tol '*=ABS'` the default.
+//! `--tol NAME=ABS` sets one column's, and `--tol '*=ABS'` the default. Differences of angle
+//! columns ([`is_angle_column`]) are wrapped to (−π, π], so that 3.14159 and −3.14159 are close.
 
 use crate::error::{InputError, Location};
+use crate::experiment::{Cell, CsvRows};
+use crate::model::wrap_angle;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;
@@ -15,58 +18,39 @@ struct Table {
     time: usize,
 }
 
+/// Reads an estimates table through the input CSVs' reader ([`CsvRows`]).
 fn read_table(path: &Path) -> Result<Table, InputError> {
     let text = std::fs::read(path).map_err(|source| InputError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    let mut reader = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_reader(text.as_slice());
-    let at = |line: usize, column: usize| Location::File {
-        path: path.to_path_buf(),
-        line,
-        column,
-    };
-    let columns: Vec<String> = reader
-        .headers()
-        .map_err(|e| InputError::at(at(1, 1), e.to_string()))?
-        .iter()
-        .map(str::to_string)
-        .collect();
+    let mut reader = CsvRows::new(path, &text)?;
+    let columns = reader.columns().to_vec();
     let time = columns
         .iter()
         .position(|c| c == "t")
-        .ok_or_else(|| InputError::at(at(1, 1), "no `t` column"))?;
+        .ok_or_else(|| reader.header_error(0, "no `t` column"))?;
     let mut rows = Vec::new();
-    for record in reader.records() {
-        let record = record.map_err(|e| {
-            InputError::at(
-                at(e.position().map_or(0, |p| p.line() as usize), 1),
-                e.to_string(),
-            )
-        })?;
-        let line = record.position().map_or(0, |p| p.line() as usize);
+    while let Some(record) = reader.next_row()? {
         let mut row = Vec::with_capacity(columns.len());
-        for (c, cell) in record.iter().enumerate() {
-            if cell.is_empty() {
-                row.push(None);
-                continue;
-            }
-            let value = cell
-                .parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    InputError::at(
-                        at(line, c + 1),
-                        format!("column `{}`: `{cell}` is not a finite number", columns[c]),
-                    )
-                })?;
-            row.push(Some(value));
+        for (c, name) in columns.iter().enumerate() {
+            let value = match record.cell(c) {
+                Cell::Empty => None,
+                Cell::Number(v) if v.is_finite() => Some(v),
+                Cell::Number(_) | Cell::NotANumber(_) => {
+                    return Err(record.error(
+                        c,
+                        format!(
+                            "column `{name}`: `{}` is not a finite number",
+                            record.text(c)
+                        ),
+                    ));
+                }
+            };
+            row.push(value);
         }
         if row[time].is_none() {
-            return Err(InputError::at(at(line, time + 1), "empty `t`"));
+            return Err(record.error(time, "empty `t`"));
         }
         rows.push(row);
     }
@@ -81,6 +65,16 @@ fn read_table(path: &Path) -> Result<Table, InputError> {
         rows,
         time,
     })
+}
+
+/// Whether a column holds an angle (rad) or an angle's error, whose differences are wrapped to
+/// (−π, π]: `theta`, `theta_c`, and the same with an `err_` or `true_` prefix.
+pub fn is_angle_column(name: &str) -> bool {
+    let state = name
+        .strip_prefix("err_")
+        .or_else(|| name.strip_prefix("true_"))
+        .unwrap_or(name);
+    matches!(state, "theta" | "theta_c")
 }
 
 /// The worst difference found in one column.
@@ -160,33 +154,41 @@ impl Comparison {
     }
 }
 
-/// Parses `NAME=ABS` tolerances; `*` names the default.
-pub fn parse_tolerances(args: &[String]) -> Result<BTreeMap<String, f64>, InputError> {
-    args.iter()
-        .map(|arg| {
-            let bad = || {
-                InputError::at(
-                    Location::Argument(format!("--tol {arg}")),
-                    "expected NAME=ABS with ABS a non-negative number",
-                )
-            };
-            let (name, value) = arg.split_once('=').ok_or_else(bad)?;
-            let value: f64 = value.trim().parse().map_err(|_| bad())?;
-            if value.is_nan() || value < 0.0 {
-                return Err(bad());
-            }
-            Ok((name.trim().to_string(), value))
-        })
-        .collect()
+/// One `--tol NAME=ABS`: the absolute tolerance of a column, or with `*` the default.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tolerance {
+    /// The column, or `*`.
+    pub column: String,
+    /// The largest |estimate − reference| allowed.
+    pub abs: f64,
+}
+
+impl std::str::FromStr for Tolerance {
+    type Err = String;
+
+    /// Parses `NAME=ABS` with ABS a non-negative number (the command line's value parser).
+    fn from_str(arg: &str) -> Result<Self, String> {
+        let bad = || "expected NAME=ABS with ABS a non-negative number".to_string();
+        let (name, value) = arg.split_once('=').ok_or_else(bad)?;
+        let abs: f64 = value.trim().parse().map_err(|_| bad())?;
+        let column = name.trim().to_string();
+        if abs.is_nan() || abs < 0.0 || column.is_empty() {
+            return Err(bad());
+        }
+        Ok(Self { column, abs })
+    }
 }
 
 /// Compares two estimates files.
 pub fn compare_files(
     estimates: &Path,
     reference: &Path,
-    tolerances: &[String],
+    tolerances: &[Tolerance],
 ) -> Result<Comparison, InputError> {
-    let tolerances = parse_tolerances(tolerances)?;
+    let tolerances: BTreeMap<String, f64> = tolerances
+        .iter()
+        .map(|t| (t.column.clone(), t.abs))
+        .collect();
     let estimate = read_table(estimates)?;
     let reference_table = read_table(reference)?;
     Ok(compare_tables(&estimate, &reference_table, &tolerances))
@@ -239,12 +241,16 @@ fn compare_tables(
             continue;
         };
         matched += 1;
-        for ((_, ec, rc), result) in pairs.iter().zip(results.iter_mut()) {
+        for ((name, ec, rc), result) in pairs.iter().zip(results.iter_mut()) {
             let (a, b) = (erow[*ec], row[*rc]);
             let (difference, within) = match (a, b) {
                 (None, None) => (0.0, true),
                 (Some(a), Some(b)) => {
-                    let d = (a - b).abs();
+                    let d = if is_angle_column(name) {
+                        wrap_angle(a - b).abs()
+                    } else {
+                        (a - b).abs()
+                    };
                     (d, d <= result.tolerance.unwrap_or(1e-9 * b.abs().max(1.0)))
                 }
                 _ => (f64::INFINITY, false),
@@ -262,5 +268,62 @@ fn compare_tables(
         matched,
         unmatched,
         missing_columns,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn files(estimate: &str, reference: &str) -> (tempfile::TempDir, PathBuf, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let (e, r) = (dir.path().join("e.csv"), dir.path().join("r.csv"));
+        std::fs::write(&e, estimate).unwrap();
+        std::fs::write(&r, reference).unwrap();
+        (dir, e, r)
+    }
+
+    #[test]
+    fn angle_differences_wrap_across_pi() {
+        let (_dir, e, r) = files(
+            "t,d,theta,theta_c,err_theta,err_theta_c\n0,0.2,3.14159,-3.14159,3.14159,3.1415926\n",
+            "t,d,theta,theta_c,err_theta,err_theta_c\n0,0.2,-3.14159,3.14159,-3.14159,-3.1415926\n",
+        );
+        let tolerance = |abs| Tolerance {
+            column: "*".into(),
+            abs,
+        };
+        let outcome = compare_files(&e, &r, &[tolerance(1e-4)]).unwrap();
+        assert!(outcome.passed(), "{}", outcome.report());
+        for c in &outcome.columns {
+            assert!(c.worst < 1e-4, "{c:?}");
+        }
+        // Not wrapped: d, and an angle that truly differs.
+        let (_dir, e, r) = files("t,d,theta\n0,3.0,3.0\n", "t,d,theta\n0,-3.0,-3.0\n");
+        let outcome = compare_files(&e, &r, &[tolerance(1e-4)]).unwrap();
+        let worst: Vec<f64> = outcome.columns.iter().map(|c| c.worst).collect();
+        assert!((worst[0] - 6.0).abs() < 1e-12, "{worst:?}");
+        assert!((worst[1] - (std::f64::consts::TAU - 6.0)).abs() < 1e-12);
+        assert!(!outcome.passed());
+    }
+
+    #[test]
+    fn angle_columns() {
+        for name in ["theta", "theta_c", "err_theta", "err_theta_c", "true_theta"] {
+            assert!(is_angle_column(name), "{name}");
+        }
+        for name in ["t", "d", "sd_theta", "thetas", "dx"] {
+            assert!(!is_angle_column(name), "{name}");
+        }
+    }
+
+    #[test]
+    fn tolerances_parse() {
+        let t: Tolerance = "d=1e-4".parse().unwrap();
+        assert_eq!((t.column.as_str(), t.abs), ("d", 1e-4));
+        for bad in ["d", "d=-1", "d=x", "=1", "d=NaN"] {
+            assert!(bad.parse::<Tolerance>().is_err(), "{bad}");
+        }
     }
 }

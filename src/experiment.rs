@@ -82,6 +82,161 @@ pub fn read_experiment(
     parse_experiment(path, &text, receivers, states)
 }
 
+/// A CSV's header and its data rows, read one row at a time: the one reading path of input CSVs
+/// and of `elocate compare`. Cells are trimmed; a header may start with a UTF-8 byte-order mark.
+/// Every error names the file, line and column.
+pub struct CsvRows<'a> {
+    path: &'a Path,
+    reader: csv::Reader<&'a [u8]>,
+    columns: Vec<String>,
+    record: csv::ByteRecord,
+}
+
+/// One cell of a data row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cell<'r> {
+    /// An empty cell.
+    Empty,
+    /// A number (possibly NaN or infinite: the caller rules on those).
+    Number(f64),
+    /// Text that is not a number.
+    NotANumber(&'r str),
+}
+
+/// One data row of a [`CsvRows`], with as many cells as the header has columns.
+#[derive(Debug, Clone, Copy)]
+pub struct CsvRow<'r> {
+    path: &'r Path,
+    line: usize,
+    record: &'r csv::ByteRecord,
+}
+
+impl<'a> CsvRows<'a> {
+    /// Reads the header of `text`, the bytes of the CSV `path`: an empty file, an unreadable
+    /// header or a column named twice is an error.
+    pub fn new(path: &'a Path, text: &'a [u8]) -> Result<Self, InputError> {
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(true)
+            .trim(csv::Trim::All)
+            .from_reader(text);
+        let headers = reader
+            .byte_headers()
+            .map_err(|e| csv_error(path, e))?
+            .clone();
+        if headers.is_empty() || (headers.len() == 1 && headers[0].is_empty()) {
+            return Err(InputError::at(
+                Location::WholeFile(path.to_path_buf()),
+                "empty file: expected a header row",
+            ));
+        }
+        let mut columns: Vec<String> = Vec::with_capacity(headers.len());
+        for (column, raw) in headers.iter().enumerate() {
+            // A spreadsheet export may start with a UTF-8 byte-order mark.
+            let name = String::from_utf8_lossy(raw)
+                .trim_start_matches('\u{feff}')
+                .trim()
+                .to_string();
+            if columns.contains(&name) {
+                return Err(InputError::at(
+                    header_location(path, column + 1),
+                    format!("duplicate column `{name}`"),
+                ));
+            }
+            columns.push(name);
+        }
+        Ok(Self {
+            path,
+            reader,
+            columns,
+            record: csv::ByteRecord::new(),
+        })
+    }
+
+    /// The column names, in file order.
+    pub fn columns(&self) -> &[String] {
+        &self.columns
+    }
+
+    /// An error at column `column` (0-based) of the header line.
+    pub fn header_error(&self, column: usize, message: impl Into<String>) -> InputError {
+        InputError::at(header_location(self.path, column + 1), message)
+    }
+
+    /// The next data row, or `None` after the last; a row whose length differs from the
+    /// header's is an error.
+    pub fn next_row(&mut self) -> Result<Option<CsvRow<'_>>, InputError> {
+        if !self
+            .reader
+            .read_byte_record(&mut self.record)
+            .map_err(|e| csv_error(self.path, e))?
+        {
+            return Ok(None);
+        }
+        Ok(Some(CsvRow {
+            path: self.path,
+            line: self.record.position().map_or(0, |p| p.line() as usize),
+            record: &self.record,
+        }))
+    }
+}
+
+impl<'r> CsvRow<'r> {
+    /// The row's 1-based line in the file.
+    pub fn line(&self) -> usize {
+        self.line
+    }
+
+    /// The text of cell `column` (0-based); invalid UTF-8 reads as U+FFFD.
+    pub fn text(&self, column: usize) -> &'r str {
+        let field = self.record.get(column).unwrap_or_default();
+        std::str::from_utf8(field).unwrap_or("\u{fffd}")
+    }
+
+    /// Cell `column` (0-based) read as a number.
+    pub fn cell(&self, column: usize) -> Cell<'r> {
+        let text = self.text(column);
+        if text.is_empty() {
+            Cell::Empty
+        } else {
+            text.parse::<f64>()
+                .map_or(Cell::NotANumber(text), Cell::Number)
+        }
+    }
+
+    /// An error at cell `column` (0-based) of this row.
+    pub fn error(&self, column: usize, message: impl Into<String>) -> InputError {
+        InputError::at(
+            Location::File {
+                path: self.path.to_path_buf(),
+                line: self.line,
+                column: column + 1,
+            },
+            message,
+        )
+    }
+}
+
+/// A CSV syntax error (such as a ragged row) at its line.
+fn csv_error(path: &Path, e: csv::Error) -> InputError {
+    let line = e.position().map_or(1, |p| p.line() as usize);
+    let message = match e.kind() {
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => {
+            format!("ragged row: {len} fields where the header has {expected_len}")
+        }
+        _ => e.to_string(),
+    };
+    InputError::at(
+        Location::File {
+            path: path.to_path_buf(),
+            line,
+            column: 1,
+        },
+        message,
+    )
+}
+
 /// Parses the bytes of an input CSV named `path`.
 pub fn parse_experiment(
     path: &Path,
@@ -89,51 +244,11 @@ pub fn parse_experiment(
     receivers: usize,
     states: &[&str],
 ) -> Result<Experiment, InputError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_reader(text);
-    let csv_error = |e: csv::Error| -> InputError {
-        let line = e.position().map_or(1, |p| p.line() as usize);
-        let message = match e.kind() {
-            csv::ErrorKind::UnequalLengths {
-                expected_len, len, ..
-            } => {
-                format!("ragged row: {len} fields where the header has {expected_len}")
-            }
-            _ => e.to_string(),
-        };
-        InputError::at(
-            Location::File {
-                path: path.to_path_buf(),
-                line,
-                column: 1,
-            },
-            message,
-        )
-    };
-    let headers = reader.byte_headers().map_err(csv_error)?.clone();
-    if headers.is_empty() || (headers.len() == 1 && headers[0].is_empty()) {
-        return Err(InputError::at(
-            Location::WholeFile(path.to_path_buf()),
-            "empty file: expected a header row `t,v,omega,i1,…`",
-        ));
-    }
-    let mut roles = Vec::with_capacity(headers.len());
-    let mut names = Vec::with_capacity(headers.len());
+    let mut rows = CsvRows::new(path, text)?;
+    let names = rows.columns().to_vec();
+    let mut roles = Vec::with_capacity(names.len());
     let mut ignored = Vec::new();
-    for (column, raw) in headers.iter().enumerate() {
-        // A spreadsheet export may start with a UTF-8 byte-order mark.
-        let name = String::from_utf8_lossy(raw)
-            .trim_start_matches('\u{feff}')
-            .trim()
-            .to_string();
-        if names.contains(&name) {
-            return Err(InputError::at(
-                header_location(path, column + 1),
-                format!("duplicate column `{name}`"),
-            ));
-        }
+    for name in &names {
         let role = match name.as_str() {
             "t" => Role::Time,
             "v" => Role::Speed,
@@ -157,13 +272,12 @@ pub fn parse_experiment(
             }
         };
         roles.push(role);
-        names.push(name);
     }
     let mut required: Vec<String> = ["t", "v", "omega"].iter().map(|s| s.to_string()).collect();
     required.extend((1..=receivers).map(|k| format!("i{k}")));
     if let Some(missing) = required.iter().find(|r| !names.contains(r)) {
-        return Err(InputError::at(
-            header_location(path, 1),
+        return Err(rows.header_error(
+            0,
             format!("missing required column `{missing}` (need t, v, omega, i1 … i{receivers})"),
         ));
     }
@@ -174,13 +288,14 @@ pub fn parse_experiment(
             .map(|s| format!("true_{s}"))
             .filter(|c| !names.contains(c))
             .collect();
-        return Err(InputError::at(
-            header_location(path, 1),
+        return Err(rows.header_error(
+            0,
             format!("incomplete truth: missing {}", missing.join(", ")),
         ));
     }
     let with_truth = truth_columns == states.len();
     let n = states.len();
+    let time_column = names.iter().position(|c| c == "t").unwrap_or(0);
     let mut experiment = Experiment {
         path: path.to_path_buf(),
         t: Vec::new(),
@@ -192,57 +307,41 @@ pub fn parse_experiment(
         truth: with_truth.then(Vec::new),
         ignored,
     };
-    let mut row = csv::ByteRecord::new();
     let mut currents = vec![0.0; receivers];
     let mut truth = vec![0.0; n];
-    while reader.read_byte_record(&mut row).map_err(csv_error)? {
-        let line = row.position().map_or(0, |p| p.line() as usize);
-        let at = |column: usize| Location::File {
-            path: path.to_path_buf(),
-            line,
-            column: column + 1,
-        };
+    while let Some(row) = rows.next_row()? {
         let (mut t, mut v, mut omega) = (f64::NAN, f64::NAN, f64::NAN);
         let mut complete = true;
-        for (column, (field, role)) in row.iter().zip(&roles).enumerate() {
+        for (column, role) in roles.iter().enumerate() {
             if matches!(role, Role::Ignored) {
                 continue;
             }
-            let text = std::str::from_utf8(field).unwrap_or("\u{fffd}");
-            let value = if text.is_empty() {
-                None
-            } else {
-                Some(text.parse::<f64>())
-            };
+            let cell = row.cell(column);
             let name = &names[column];
-            let number = |value: Option<Result<f64, _>>| -> Result<f64, InputError> {
-                match value {
-                    None => Err(InputError::at(
-                        at(column),
-                        format!("column `{name}`: empty cell"),
+            let number = |cell: Cell| -> Result<f64, InputError> {
+                match cell {
+                    Cell::Empty => Err(row.error(column, format!("column `{name}`: empty cell"))),
+                    Cell::NotANumber(text) => {
+                        Err(row.error(column, format!("column `{name}`: `{text}` is not a number")))
+                    }
+                    Cell::Number(x) if !x.is_finite() => Err(row.error(
+                        column,
+                        format!("column `{name}`: {} is not finite", row.text(column)),
                     )),
-                    Some(Err(_)) => Err(InputError::at(
-                        at(column),
-                        format!("column `{name}`: `{text}` is not a number"),
-                    )),
-                    Some(Ok(x)) if !x.is_finite() => Err(InputError::at(
-                        at(column),
-                        format!("column `{name}`: {text} is not finite"),
-                    )),
-                    Some(Ok(x)) => Ok(x),
+                    Cell::Number(x) => Ok(x),
                 }
             };
             match role {
-                Role::Time => t = number(value)?,
-                Role::Speed => v = number(value)?,
-                Role::YawRate => omega = number(value)?,
-                Role::Truth(i) => truth[*i] = number(value)?,
-                Role::Current(k) => match value {
-                    None => {
+                Role::Time => t = number(cell)?,
+                Role::Speed => v = number(cell)?,
+                Role::YawRate => omega = number(cell)?,
+                Role::Truth(i) => truth[*i] = number(cell)?,
+                Role::Current(k) => match cell {
+                    Cell::Empty => {
                         complete = false;
                         currents[*k] = f64::NAN;
                     }
-                    Some(Ok(x)) if x.is_nan() => {
+                    Cell::Number(x) if x.is_nan() => {
                         complete = false;
                         currents[*k] = f64::NAN;
                     }
@@ -254,9 +353,8 @@ pub fn parse_experiment(
         if let Some(&previous) = experiment.t.last()
             && t <= previous
         {
-            let column = names.iter().position(|c| c == "t").unwrap_or(0);
-            return Err(InputError::at(
-                at(column),
+            return Err(row.error(
+                time_column,
                 format!("t must increase strictly: {t} follows {previous}"),
             ));
         }
