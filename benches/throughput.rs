@@ -118,8 +118,8 @@ fn sweeps(c: &mut Criterion) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/sphere.toml");
     let plan = elocate::sweep::SweepPlan::new(
         &path,
-        &["filter.alpha=0.5,1".into()],
-        Some("1..4"),
+        &[elocate::sweep::parse_axis("filter.alpha=0.5,1").expect("axis")],
+        Some("1..4".parse().expect("seeds")),
         &[],
         &[],
         None,

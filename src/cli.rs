@@ -2,6 +2,7 @@
 
 use clap::{Args, Parser, Subcommand};
 use elocate::compare::Tolerance;
+use elocate::sweep::{self, Axis, SeedRange, Shard};
 use std::path::PathBuf;
 
 /// Offline UKF reconstruction of small objects and walls from active electrolocation recordings.
@@ -55,7 +56,7 @@ pub struct RunArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
     /// Parallel jobs for several scenarios (default: all cores).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = parse_jobs)]
     pub jobs: Option<usize>,
 }
 
@@ -86,20 +87,20 @@ pub struct SweepArgs {
     #[arg(long, value_name = "CSV", num_args = 1..)]
     pub data: Vec<PathBuf>,
     /// KEY=V1,V2,… or KEY=START:STOP:COUNT (repeatable; the cartesian product is run).
-    #[arg(long, value_name = "KEY=VALUES")]
-    pub vary: Vec<String>,
+    #[arg(long, value_name = "KEY=VALUES", value_parser = sweep::parse_axis)]
+    pub vary: Vec<Axis>,
     /// Seeds A..B (inclusive): simulate a fresh noisy record per seed from [simulate].
-    #[arg(long, value_name = "A..B")]
-    pub seeds: Option<String>,
+    #[arg(long, value_name = "A..B", value_parser = clap::value_parser!(SeedRange))]
+    pub seeds: Option<SeedRange>,
     /// The table to write.
     #[arg(long, value_name = "TABLE.csv")]
     pub out: PathBuf,
     /// Parallel jobs (default: all cores).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = parse_jobs)]
     pub jobs: Option<usize>,
     /// Run only the K-th of N interleaved slices (1-based), e.g. 2/4.
-    #[arg(long, value_name = "K/N")]
-    pub shard: Option<String>,
+    #[arg(long, value_name = "K/N", value_parser = clap::value_parser!(Shard))]
+    pub shard: Option<Shard>,
     /// Fixed overrides applied to every variant (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
@@ -117,4 +118,12 @@ pub struct CompareArgs {
     /// Absolute tolerance of a column, e.g. d=1e-4 (repeatable; states default to 1e-9).
     #[arg(long = "tol", value_name = "STATE=ABS", value_parser = clap::value_parser!(Tolerance))]
     pub tolerances: Vec<Tolerance>,
+}
+
+/// Parses `--jobs N`, a whole number of at least 1.
+fn parse_jobs(arg: &str) -> Result<usize, String> {
+    match arg.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err("--jobs must be a whole number of at least 1".into()),
+    }
 }

@@ -19,14 +19,8 @@ pub fn dispatch(cli: crate::cli::Cli) -> Result<i32, Error> {
     }
 }
 
+/// A pool of `jobs` worker threads (at least 1, as the command line ensures), or one per core.
 fn thread_pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, Error> {
-    if jobs == Some(0) {
-        return Err(InputError::at(
-            Location::Argument("--jobs 0".into()),
-            "--jobs must be at least 1",
-        )
-        .into());
-    }
     rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.unwrap_or(0))
         .build()
@@ -73,7 +67,10 @@ fn report(report: &RunReport) {
         }
     }
     if let Some(bound) = report.crlb_position {
-        println!("  Cramér–Rao bound on the final centre: {:.4} mm", bound * 1e3);
+        println!(
+            "  Cramér–Rao bound on the final centre: {:.4} mm",
+            bound * 1e3
+        );
     }
     if report.hypotheses > 0 {
         println!(
@@ -229,16 +226,16 @@ fn sweep(args: SweepArgs) -> Result<i32, Error> {
     let plan = sweep::SweepPlan::new(
         &args.scenario,
         &args.vary,
-        args.seeds.as_deref(),
+        args.seeds,
         &args.data,
         &args.overrides,
-        args.shard.as_deref(),
+        args.shard,
     )?;
     let pool = thread_pool(args.jobs)?;
     let table = pool
         .install(|| sweep::execute(&plan, std::io::IsTerminal::is_terminal(&std::io::stderr())));
     let mut staged = StagedFiles::new();
-    staged.write(&args.out, table.to_csv().as_bytes())?;
+    staged.write(&args.out, table.to_csv()?.as_bytes())?;
     staged.commit()?;
     let failed = table.failures();
     println!(

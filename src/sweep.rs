@@ -10,6 +10,7 @@ use crate::run::{RunOptions, run};
 use crate::scenario::Scenario;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -22,39 +23,30 @@ pub struct Axis {
     pub values: Vec<String>,
 }
 
-/// Parses `KEY=V1,V2,…` or `KEY=START:STOP:COUNT` (COUNT values, ends included).
-pub fn parse_axis(arg: &str) -> Result<Axis, InputError> {
-    let bad = |m: &str| InputError::at(Location::Argument(format!("--vary {arg}")), m.to_string());
+/// Parses `KEY=V1,V2,…` or `KEY=START:STOP:COUNT` (COUNT values, ends included; the command
+/// line's value parser of `--vary`).
+pub fn parse_axis(arg: &str) -> Result<Axis, String> {
     let (key, values) = arg
         .split_once('=')
-        .ok_or_else(|| bad("expected KEY=V1,V2,… or KEY=START:STOP:COUNT"))?;
+        .ok_or("expected KEY=V1,V2,… or KEY=START:STOP:COUNT")?;
     let key = key.trim().to_string();
     if key.is_empty() {
-        return Err(bad("empty key"));
+        return Err("empty key".into());
     }
     let parts: Vec<&str> = values.split(':').collect();
     let values = if parts.len() == 3 {
         let number = |s: &str| s.trim().parse::<f64>().ok().filter(|v| v.is_finite());
         let (Some(start), Some(stop)) = (number(parts[0]), number(parts[1])) else {
-            return Err(bad("START and STOP must be numbers"));
+            return Err("START and STOP must be numbers".into());
         };
         let count: usize = parts[2]
             .trim()
             .parse()
-            .map_err(|_| bad("COUNT must be a whole number"))?;
+            .map_err(|_| "COUNT must be a whole number")?;
         if count == 0 {
-            return Err(bad("COUNT must be at least 1"));
+            return Err("COUNT must be at least 1".into());
         }
-        (0..count)
-            .map(|i| {
-                let v = if count == 1 {
-                    start
-                } else {
-                    start + (stop - start) * i as f64 / (count - 1) as f64
-                };
-                format!("{v}")
-            })
-            .collect()
+        range_values(start, stop, count)
     } else {
         values
             .split(',')
@@ -62,47 +54,93 @@ pub fn parse_axis(arg: &str) -> Result<Axis, InputError> {
             .collect::<Vec<_>>()
     };
     if values.iter().any(String::is_empty) {
-        return Err(bad("empty value"));
+        return Err("empty value".into());
     }
     Ok(Axis { key, values })
 }
 
-/// Parses `A..B` (inclusive).
-pub fn parse_seeds(arg: &str) -> Result<Vec<u64>, InputError> {
-    let bad = || {
-        InputError::at(
-            Location::Argument(format!("--seeds {arg}")),
-            "expected A..B with whole numbers A ≤ B (both included)",
-        )
+/// The COUNT values of START:STOP:COUNT, start + i·step with the last exactly STOP, each written
+/// as a person would: rounded to 12 significant digits and printed in the shortest form that
+/// reads back as that (0.35:0.6:6 gives 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, not 0.39999999999999997).
+pub fn range_values(start: f64, stop: f64, count: usize) -> Vec<String> {
+    let step = if count > 1 {
+        (stop - start) / (count - 1) as f64
+    } else {
+        0.0
     };
-    let (a, b) = arg.split_once("..").ok_or_else(bad)?;
-    let (a, b): (u64, u64) = (
-        a.trim().parse().map_err(|_| bad())?,
-        b.trim().parse().map_err(|_| bad())?,
-    );
-    if a > b {
-        return Err(bad());
-    }
-    Ok((a..=b).collect())
+    (0..count)
+        .map(|i| {
+            let v = if i + 1 == count && count > 1 {
+                stop
+            } else {
+                start + i as f64 * step
+            };
+            let rounded: f64 = format!("{v:.11e}").parse().unwrap_or(v);
+            // Adding 0.0 turns −0 (e.g. −1 + 1·1) into 0.
+            format!("{}", rounded + 0.0)
+        })
+        .collect()
 }
 
-/// Parses `K/N` with 1 ≤ K ≤ N.
-pub fn parse_shard(arg: &str) -> Result<(usize, usize), InputError> {
-    let bad = || {
-        InputError::at(
-            Location::Argument(format!("--shard {arg}")),
-            "expected K/N with 1 ≤ K ≤ N",
-        )
-    };
-    let (k, n) = arg.split_once('/').ok_or_else(bad)?;
-    let (k, n): (usize, usize) = (
-        k.trim().parse().map_err(|_| bad())?,
-        n.trim().parse().map_err(|_| bad())?,
-    );
-    if k == 0 || k > n {
-        return Err(bad());
+/// Seeds `A..B`, both included.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SeedRange {
+    /// A.
+    pub first: u64,
+    /// B ≥ A.
+    pub last: u64,
+}
+
+impl SeedRange {
+    /// The seeds, in order.
+    pub fn seeds(self) -> std::ops::RangeInclusive<u64> {
+        self.first..=self.last
     }
-    Ok((k, n))
+}
+
+impl std::str::FromStr for SeedRange {
+    type Err = String;
+
+    /// Parses `A..B` (the command line's value parser of `--seeds`).
+    fn from_str(arg: &str) -> Result<Self, String> {
+        let bad = || "expected A..B with whole numbers A ≤ B (both included)".to_string();
+        let (a, b) = arg.split_once("..").ok_or_else(bad)?;
+        let (first, last): (u64, u64) = (
+            a.trim().parse().map_err(|_| bad())?,
+            b.trim().parse().map_err(|_| bad())?,
+        );
+        if first > last {
+            return Err(bad());
+        }
+        Ok(Self { first, last })
+    }
+}
+
+/// The K-th of N interleaved slices of a sweep, 1 ≤ K ≤ N.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// K (1-based).
+    pub k: usize,
+    /// N.
+    pub n: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+
+    /// Parses `K/N` (the command line's value parser of `--shard`).
+    fn from_str(arg: &str) -> Result<Self, String> {
+        let bad = || "expected K/N with 1 ≤ K ≤ N".to_string();
+        let (k, n) = arg.split_once('/').ok_or_else(bad)?;
+        let (k, n): (usize, usize) = (
+            k.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if k == 0 || k > n {
+            return Err(bad());
+        }
+        Ok(Self { k, n })
+    }
 }
 
 /// One run of a sweep.
@@ -137,18 +175,14 @@ impl SweepPlan {
     /// Plans a sweep; the scenario is validated once here so that bad input fails before any run.
     pub fn new(
         scenario: &Path,
-        vary: &[String],
-        seeds: Option<&str>,
+        axes: &[Axis],
+        seeds: Option<SeedRange>,
         data: &[PathBuf],
         overrides: &[String],
-        shard: Option<&str>,
+        shard: Option<Shard>,
     ) -> Result<Self, InputError> {
         let base = Scenario::load(scenario, overrides)?;
-        let axes = vary
-            .iter()
-            .map(|a| parse_axis(a))
-            .collect::<Result<Vec<_>, _>>()?;
-        let seeds = seeds.map(parse_seeds).transpose()?;
+        let axes = axes.to_vec();
         if seeds.is_some() && !data.is_empty() {
             return Err(InputError::at(
                 Location::Argument("--seeds".into()),
@@ -161,10 +195,8 @@ impl SweepPlan {
                 "--seeds needs [simulate] and [truth] in the scenario",
             ));
         }
-        let shard = shard.map(parse_shard).transpose()?;
-        let seed_list: Vec<Option<u64>> = seeds
-            .as_ref()
-            .map_or(vec![None], |s| s.iter().copied().map(Some).collect());
+        let seed_list: Vec<Option<u64>> =
+            seeds.map_or(vec![None], |s| s.seeds().map(Some).collect());
         let data_list: Vec<Option<PathBuf>> = if data.is_empty() {
             vec![None]
         } else {
@@ -195,7 +227,7 @@ impl SweepPlan {
                 }
             }
         }
-        if let Some((k, n)) = shard {
+        if let Some(Shard { k, n }) = shard {
             variants.retain(|v| v.index % n == k - 1);
         }
         Ok(Self {
@@ -208,13 +240,59 @@ impl SweepPlan {
     }
 }
 
+/// One row of the sweep table. Serialized, its fields give the table's columns in order:
+/// `run`, one per axis, `seed`, `data`, `final_<state>`…, `final_sd_<state>`…, `nis_mean`,
+/// `projections`, `runtime_s`, (cube) `a_over_side`, (truth) `position_error_final`,
+/// `position_error_mean`, `rmse_<state>`…, then `error`. A failed run's figures are empty
+/// cells.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SweepRow {
+    /// Index in the full sweep.
+    pub run: usize,
+    /// One value per axis.
+    pub values: Vec<String>,
+    /// Seed, when simulating.
+    pub seed: Option<u64>,
+    /// The CSV, when not simulating.
+    pub data: Option<String>,
+    /// Final estimate per state.
+    pub final_state: Vec<Option<f64>>,
+    /// Final standard deviation per state.
+    pub final_sd: Vec<Option<f64>>,
+    /// Mean NIS.
+    pub nis_mean: Option<f64>,
+    /// Projections onto the domain.
+    pub projections: Option<u64>,
+    /// Seconds of the run.
+    pub runtime_s: Option<f64>,
+    /// Final a / side: the column exists (outer `Some`) for a cube only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub a_over_side: Option<Option<f64>>,
+    /// The truth figures: the columns exist (`Some`) when any run had truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth: Option<TruthCells>,
+    /// Why the run failed; empty if it did not.
+    pub error: String,
+}
+
+/// The truth columns of a [`SweepRow`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TruthCells {
+    /// Final centre error (m).
+    pub position_error_final: Option<f64>,
+    /// Mean centre error (m).
+    pub position_error_mean: Option<f64>,
+    /// RMSE per state.
+    pub rmse: Vec<Option<f64>>,
+}
+
 /// The result table of a sweep.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepTable {
     /// Header.
     pub columns: Vec<String>,
     /// Rows, in variant order.
-    pub rows: Vec<Vec<String>>,
+    pub rows: Vec<SweepRow>,
     failures: usize,
 }
 
@@ -224,14 +302,20 @@ impl SweepTable {
         self.failures
     }
 
-    /// The table as CSV text.
-    pub fn to_csv(&self) -> String {
-        let mut writer = csv::Writer::from_writer(Vec::new());
-        let _ = writer.write_record(&self.columns);
+    /// The table as CSV text: the header, then each row serialized.
+    pub fn to_csv(&self) -> Result<String, Error> {
+        let failed = |e: csv::Error| Error::Output(format!("sweep table: {e}"));
+        let mut writer = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(Vec::new());
+        writer.write_record(&self.columns).map_err(failed)?;
         for row in &self.rows {
-            let _ = writer.write_record(row);
+            writer.serialize(row).map_err(failed)?;
         }
-        String::from_utf8(writer.into_inner().unwrap_or_default()).unwrap_or_default()
+        let bytes = writer
+            .into_inner()
+            .map_err(|e| Error::Output(format!("sweep table: {e}")))?;
+        String::from_utf8(bytes).map_err(|e| Error::Output(format!("sweep table: {e}")))
     }
 }
 
@@ -251,9 +335,32 @@ fn run_variant(plan: &SweepPlan, variant: &Variant) -> Result<(Summary, Scenario
     };
     let output = run(&scenario, &experiment, RunOptions::default())?;
     Ok((
-        Summary::of(&output, &output.filter().records, started.elapsed().as_secs_f64()),
+        Summary::of(
+            &output,
+            &output.filter().records,
+            started.elapsed().as_secs_f64(),
+        ),
         scenario,
     ))
+}
+
+/// The header of a sweep table (see [`SweepRow`]).
+fn columns(axes: &[Axis], names: &[&str], cube: bool, with_truth: bool) -> Vec<String> {
+    let mut columns = vec!["run".to_string()];
+    columns.extend(axes.iter().map(|a| a.key.clone()));
+    columns.extend(["seed".to_string(), "data".to_string()]);
+    columns.extend(names.iter().map(|n| format!("final_{n}")));
+    columns.extend(names.iter().map(|n| format!("final_sd_{n}")));
+    columns.extend(["nis_mean", "projections", "runtime_s"].map(String::from));
+    if cube {
+        columns.push("a_over_side".into());
+    }
+    if with_truth {
+        columns.extend(["position_error_final", "position_error_mean"].map(String::from));
+        columns.extend(names.iter().map(|n| format!("rmse_{n}")));
+    }
+    columns.push("error".into());
+    columns
 }
 
 /// Runs the plan on the current rayon pool; `progress` shows a bar on stderr.
@@ -287,20 +394,6 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
         .iter()
         .any(|r| r.as_ref().is_ok_and(|(s, _)| s.truth.is_some()));
     let cube = base.as_ref().is_some_and(|s| s.side.is_some());
-    let mut columns = vec!["run".to_string()];
-    columns.extend(plan.axes.iter().map(|a| a.key.clone()));
-    columns.extend(["seed".to_string(), "data".to_string()]);
-    columns.extend(names.iter().map(|n| format!("final_{n}")));
-    columns.extend(names.iter().map(|n| format!("final_sd_{n}")));
-    columns.extend(["nis_mean", "projections", "runtime_s"].map(String::from));
-    if cube {
-        columns.push("a_over_side".into());
-    }
-    if with_truth {
-        columns.extend(["position_error_final", "position_error_mean"].map(String::from));
-        columns.extend(names.iter().map(|n| format!("rmse_{n}")));
-    }
-    columns.push("error".into());
 
     let mut failures = 0;
     let rows = plan
@@ -308,9 +401,6 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
         .iter()
         .zip(results)
         .map(|(variant, result)| {
-            let mut row = vec![variant.index.to_string()];
-            row.extend(variant.values.iter().cloned());
-            row.push(variant.seed.map_or_else(String::new, |s| s.to_string()));
             let data = variant.data.clone().or_else(|| {
                 if plan.seeded {
                     None
@@ -318,53 +408,142 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
                     base.as_ref().and_then(|b| b.data.clone())
                 }
             });
-            row.push(data.map_or_else(String::new, |d| d.display().to_string()));
-            let figures = names.len() * 2
-                + 3
-                + usize::from(cube)
-                + if with_truth { 2 + names.len() } else { 0 };
+            let mut row = SweepRow {
+                run: variant.index,
+                values: variant.values.clone(),
+                seed: variant.seed,
+                data: data.map(|d| d.display().to_string()),
+                final_state: vec![None; names.len()],
+                final_sd: vec![None; names.len()],
+                nis_mean: None,
+                projections: None,
+                runtime_s: None,
+                a_over_side: cube.then_some(None),
+                truth: with_truth.then(|| TruthCells {
+                    position_error_final: None,
+                    position_error_mean: None,
+                    rmse: vec![None; names.len()],
+                }),
+                error: String::new(),
+            };
             match result {
                 Ok((s, _)) => {
-                    row.extend(
-                        s.final_state
-                            .iter()
-                            .chain(&s.final_sd)
-                            .map(|v| v.to_string()),
-                    );
-                    row.extend([
-                        s.nis_mean.to_string(),
-                        s.projections.to_string(),
-                        s.runtime_s.to_string(),
-                    ]);
+                    row.final_state = s.final_state.iter().copied().map(Some).collect();
+                    row.final_sd = s.final_sd.iter().copied().map(Some).collect();
+                    row.nis_mean = Some(s.nis_mean);
+                    row.projections = Some(s.projections);
+                    row.runtime_s = Some(s.runtime_s);
                     if cube {
-                        row.push(s.a_over_side.map_or_else(String::new, |v| v.to_string()));
+                        row.a_over_side = Some(s.a_over_side);
                     }
-                    if with_truth {
-                        match &s.truth {
-                            Some(t) => {
-                                row.extend([
-                                    t.position_error_final.to_string(),
-                                    t.position_error_mean.to_string(),
-                                ]);
-                                row.extend(t.rmse.iter().map(|v| v.to_string()));
-                            }
-                            None => row.extend(std::iter::repeat_n(String::new(), 2 + names.len())),
-                        }
+                    if let (Some(cells), Some(t)) = (row.truth.as_mut(), &s.truth) {
+                        cells.position_error_final = Some(t.position_error_final);
+                        cells.position_error_mean = Some(t.position_error_mean);
+                        cells.rmse = t.rmse.iter().copied().map(Some).collect();
                     }
-                    row.push(String::new());
                 }
                 Err(e) => {
                     failures += 1;
-                    row.extend(std::iter::repeat_n(String::new(), figures));
-                    row.push(e.to_string());
+                    row.error = e.to_string();
                 }
             }
             row
         })
         .collect();
     SweepTable {
-        columns,
+        columns: columns(&plan.axes, &names, cube, with_truth),
         rows,
         failures,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_read_as_a_person_wrote_them() {
+        let axis = parse_axis("filter.initial.d=0.35:0.6:6").unwrap();
+        assert_eq!(axis.key, "filter.initial.d");
+        assert_eq!(axis.values, ["0.35", "0.4", "0.45", "0.5", "0.55", "0.6"]);
+        assert_eq!(range_values(-1.0, 1.0, 3), ["-1", "0", "1"]);
+        assert_eq!(range_values(0.1, 0.3, 3), ["0.1", "0.2", "0.3"]);
+        assert_eq!(
+            range_values(1e-7, 3e-7, 3),
+            ["0.0000001", "0.0000002", "0.0000003"]
+        );
+        assert_eq!(range_values(2.5, 9.0, 1), ["2.5"]);
+        assert_eq!(
+            parse_axis("filter.alpha=0.5, 1").unwrap().values,
+            ["0.5", "1"]
+        );
+    }
+
+    #[test]
+    fn bad_arguments_say_what_was_expected() {
+        assert!(
+            parse_axis("filter.alpha")
+                .unwrap_err()
+                .contains("KEY=V1,V2")
+        );
+        assert!(parse_axis("x=1:2:zero").unwrap_err().contains("COUNT"));
+        assert!(parse_axis("x=1:2:0").unwrap_err().contains("at least 1"));
+        assert!(parse_axis("=1,2").unwrap_err().contains("empty key"));
+        assert!(parse_axis("x=1,,2").unwrap_err().contains("empty value"));
+        assert!("5..1".parse::<SeedRange>().is_err());
+        assert_eq!(
+            "1..3"
+                .parse::<SeedRange>()
+                .unwrap()
+                .seeds()
+                .collect::<Vec<_>>(),
+            [1, 2, 3]
+        );
+        assert!("3/2".parse::<Shard>().is_err());
+        assert!("0/2".parse::<Shard>().is_err());
+        assert_eq!("2/4".parse::<Shard>(), Ok(Shard { k: 2, n: 4 }));
+    }
+
+    #[test]
+    fn serialized_rows_match_the_header() {
+        let axes = [parse_axis("filter.alpha=1").unwrap()];
+        let names = ["d", "theta", "a"];
+        let row = SweepRow {
+            run: 0,
+            values: vec!["1".into()],
+            seed: None,
+            data: Some("x.csv".into()),
+            final_state: vec![Some(0.25), None, Some(0.03)],
+            final_sd: vec![None; 3],
+            nis_mean: Some(1.5),
+            projections: Some(2),
+            runtime_s: None,
+            a_over_side: Some(None),
+            truth: Some(TruthCells {
+                position_error_final: None,
+                position_error_mean: Some(1e-3),
+                rmse: vec![None; 3],
+            }),
+            error: "failed, badly".into(),
+        };
+        let table = SweepTable {
+            columns: columns(&axes, &names, true, true),
+            rows: vec![row],
+            failures: 1,
+        };
+        let text = table.to_csv().unwrap();
+        let mut reader = csv::Reader::from_reader(text.as_bytes());
+        let header = reader.headers().unwrap().clone();
+        let record = reader.records().next().unwrap().unwrap();
+        assert_eq!(header.len(), record.len(), "{text}");
+        let cell = |name: &str| &record[header.iter().position(|h| h == name).unwrap()];
+        assert_eq!(cell("filter.alpha"), "1");
+        assert_eq!(cell("final_d"), "0.25");
+        assert_eq!(cell("final_theta"), "");
+        assert_eq!(cell("projections"), "2");
+        assert_eq!(cell("a_over_side"), "");
+        assert_eq!(cell("position_error_mean"), "0.001");
+        assert_eq!(cell("error"), "failed, badly");
+        assert_eq!(header.iter().next_back(), Some("error"));
     }
 }

@@ -103,6 +103,27 @@ fn a_two_by_two_grid_gives_four_rows_in_order() {
 }
 
 #[test]
+fn a_range_axis_reads_as_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let (header, rows) = sweep(
+        dir.path(),
+        "range.csv",
+        &[
+            "--vary",
+            "filter.initial.d=0.35:0.6:6",
+            "--set",
+            "filter.search=off",
+        ],
+    );
+    let d = column(&header, "filter.initial.d");
+    let values: Vec<&str> = rows.iter().map(|r| r[d].as_str()).collect();
+    assert_eq!(values, ["0.35", "0.4", "0.45", "0.5", "0.55", "0.6"]);
+    for row in &rows {
+        assert!(row[column(&header, "error")].is_empty(), "{row:?}");
+    }
+}
+
+#[test]
 fn shards_concatenate_to_the_full_table_and_jobs_do_not_change_rows() {
     let dir = tempfile::tempdir().unwrap();
     let (header, full) = sweep(
@@ -200,11 +221,21 @@ fn a_failed_run_is_a_row_with_its_error() {
 #[test]
 fn bad_sweep_arguments_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    for args in [
-        &["--vary", "filter.alpha"][..],
-        &["--seeds", "5..1"],
-        &["--shard", "3/2"],
-        &["--vary", "x=1:2:zero"],
+    for (args, rule) in [
+        (
+            &["--vary", "filter.alpha"][..],
+            "expected KEY=V1,V2,… or KEY=START:STOP:COUNT",
+        ),
+        (
+            &["--seeds", "5..1"],
+            "expected A..B with whole numbers A ≤ B",
+        ),
+        (&["--shard", "3/2"], "expected K/N with 1 ≤ K ≤ N"),
+        (&["--vary", "x=1:2:zero"], "COUNT must be a whole number"),
+        (
+            &["--jobs", "0"],
+            "--jobs must be a whole number of at least 1",
+        ),
     ] {
         let output = Command::cargo_bin("elocate")
             .unwrap()
@@ -217,5 +248,12 @@ fn bad_sweep_arguments_exit_2() {
             .unwrap();
         assert_eq!(output.status.code(), Some(2), "{args:?}");
         assert!(!dir.path().join("x.csv").exists());
+        // A usage error from the command line's parser, naming the argument and the rule.
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let usage = format!("invalid value '{}' for '{} <", args[1], args[0]);
+        assert!(
+            stderr.contains(&usage) && stderr.contains(rule),
+            "{args:?}: {stderr}"
+        );
     }
 }
