@@ -12,6 +12,7 @@ pub mod filter;
 pub mod model;
 pub mod output;
 pub mod pipeline;
+pub mod provenance;
 pub mod refine;
 pub mod run;
 pub mod scenario;

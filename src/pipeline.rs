@@ -6,6 +6,7 @@ use crate::error::{Error, InputError, Location};
 use crate::experiment::{Experiment, read_experiment};
 use crate::output::summary::run_summary;
 use crate::output::{StagedFiles, Summary, estimates_csv, plots, recording};
+use crate::provenance::Provenance;
 use crate::run::{Estimator, RunOptions, RunOutput, run};
 use crate::scenario::Scenario;
 use std::path::{Path, PathBuf};
@@ -59,6 +60,8 @@ pub struct RunReport {
     pub repairs: u64,
     /// Rows without a measurement.
     pub missing_rows: usize,
+    /// Where the run came from (also in `summary.json`).
+    pub provenance: Provenance,
 }
 
 /// The CSV a scenario runs on: `--data`, else its `data` key.
@@ -96,11 +99,16 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         true => Some(staged.temporary_for(&out_dir.join("recording.rrd"))?),
         false => None,
     };
-    let (experiment, output, (summary, warnings)) =
+    let (experiment, output, ((summary, warnings), provenance)) =
         std::thread::scope(|scope| -> Result<_, Error> {
             let opening = recording_file
                 .as_deref()
                 .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
+            // The scenario's and the CSV's SHA-256, made while the CSV is read and filtered.
+            let hashing = scope.spawn(|| {
+                let data = data_path(&scenario, request.data.as_deref())?;
+                Provenance::of(&scenario, Some(&data), &request.overrides)
+            });
             let experiment = load_experiment(&scenario, request.data.as_deref())?;
             let output = run(
                 &scenario,
@@ -119,8 +127,22 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
                     })
                 })
                 .transpose()?;
-            let summary = write_outputs(&output, &out_dir, request, stream, &mut staged, started)?;
-            Ok((experiment, output, summary))
+            let provenance = hashing.join().unwrap_or_else(|_| {
+                Err(InputError::at(
+                    Location::WholeFile(scenario.path.clone()),
+                    "the hashing thread failed",
+                ))
+            })?;
+            let summary = write_outputs(
+                &output,
+                &out_dir,
+                request,
+                stream,
+                &mut staged,
+                started,
+                &provenance,
+            )?;
+            Ok((experiment, output, (summary, provenance)))
         })?;
     staged.commit()?;
     Ok(RunReport {
@@ -140,6 +162,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         ignored_columns: experiment.ignored.clone(),
         repairs: output.repairs,
         missing_rows: experiment.missing(),
+        provenance,
     })
 }
 
@@ -175,7 +198,8 @@ fn text_outputs(
 
 /// Writes every output of a run into `out_dir` as staged files (committed by the caller): the
 /// recording into `stream` (if any) on this thread, the text outputs on another, then
-/// `summary.json` with the run time so far. Returns the filter's summary and the warnings.
+/// `summary.json` with the run time so far and the run's `provenance`. Returns the filter's
+/// summary and the warnings.
 pub fn write_outputs(
     output: &RunOutput,
     out_dir: &Path,
@@ -183,6 +207,7 @@ pub fn write_outputs(
     stream: Option<rerun::RecordingStream>,
     staged: &mut StagedFiles,
     started: Instant,
+    provenance: &Provenance,
 ) -> Result<(Summary, Vec<String>), Error> {
     let files = std::thread::scope(|scope| -> Result<_, Error> {
         let texts = scope.spawn(|| text_outputs(output, out_dir, request));
@@ -198,7 +223,10 @@ pub fn write_outputs(
     }
     let runtime = started.elapsed().as_secs_f64();
     let summary = Summary::of(output, &output.filter().records, runtime);
-    let (json, warnings) = run_summary(output, runtime);
+    let (mut json, warnings) = run_summary(output, runtime);
+    if let Some(object) = json.as_object_mut() {
+        object.insert("provenance".into(), provenance.to_json());
+    }
     let text = serde_json::to_string_pretty(&json)
         .map_err(|e| Error::Output(format!("summary.json: {e}")))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;

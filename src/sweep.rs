@@ -6,11 +6,13 @@
 use crate::error::{Error, InputError, Location};
 use crate::output::Summary;
 use crate::pipeline::load_experiment;
+use crate::provenance::{ELOCATE_VERSION, file_sha256};
 use crate::run::{RunOptions, run};
 use crate::scenario::Scenario;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -243,8 +245,8 @@ impl SweepPlan {
 /// One row of the sweep table. Serialized, its fields give the table's columns in order:
 /// `run`, one per axis, `seed`, `data`, `final_<state>`…, `final_sd_<state>`…, `nis_mean`,
 /// `projections`, `runtime_s`, (cube) `a_over_side`, (truth) `position_error_final`,
-/// `position_error_mean`, `rmse_<state>`…, then `error`. A failed run's figures are empty
-/// cells.
+/// `position_error_mean`, `rmse_<state>`…, then `elocate_version`, `scenario_sha256`,
+/// `data_sha256` and `error`. A failed run's figures are empty cells.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SweepRow {
     /// Index in the full sweep.
@@ -271,6 +273,12 @@ pub struct SweepRow {
     /// The truth figures: the columns exist (`Some`) when any run had truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<TruthCells>,
+    /// Version of elocate.
+    pub elocate_version: &'static str,
+    /// SHA-256 of the scenario file.
+    pub scenario_sha256: String,
+    /// SHA-256 of the CSV; empty for a simulated record.
+    pub data_sha256: Option<String>,
     /// Why the run failed; empty if it did not.
     pub error: String,
 }
@@ -359,7 +367,8 @@ fn columns(axes: &[Axis], names: &[&str], cube: bool, with_truth: bool) -> Vec<S
         columns.extend(["position_error_final", "position_error_mean"].map(String::from));
         columns.extend(names.iter().map(|n| format!("rmse_{n}")));
     }
-    columns.push("error".into());
+    columns
+        .extend(["elocate_version", "scenario_sha256", "data_sha256", "error"].map(String::from));
     columns
 }
 
@@ -394,6 +403,9 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
         .iter()
         .any(|r| r.as_ref().is_ok_and(|(s, _)| s.truth.is_some()));
     let cube = base.as_ref().is_some_and(|s| s.side.is_some());
+    let scenario_sha256 = file_sha256(&plan.scenario).unwrap_or_default();
+    // Each CSV is hashed once, however many variants run on it.
+    let mut digests: HashMap<PathBuf, Option<String>> = HashMap::new();
 
     let mut failures = 0;
     let rows = plan
@@ -407,6 +419,12 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
                 } else {
                     base.as_ref().and_then(|b| b.data.clone())
                 }
+            });
+            let data_sha256 = data.as_ref().and_then(|d| {
+                digests
+                    .entry(d.clone())
+                    .or_insert_with(|| file_sha256(d).ok())
+                    .clone()
             });
             let mut row = SweepRow {
                 run: variant.index,
@@ -424,6 +442,9 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
                     position_error_mean: None,
                     rmse: vec![None; names.len()],
                 }),
+                elocate_version: ELOCATE_VERSION,
+                scenario_sha256: scenario_sha256.clone(),
+                data_sha256,
                 error: String::new(),
             };
             match result {
@@ -524,6 +545,9 @@ mod tests {
                 position_error_mean: Some(1e-3),
                 rmse: vec![None; 3],
             }),
+            elocate_version: ELOCATE_VERSION,
+            scenario_sha256: "ab".into(),
+            data_sha256: None,
             error: "failed, badly".into(),
         };
         let table = SweepTable {
@@ -543,6 +567,8 @@ mod tests {
         assert_eq!(cell("projections"), "2");
         assert_eq!(cell("a_over_side"), "");
         assert_eq!(cell("position_error_mean"), "0.001");
+        assert_eq!(cell("elocate_version"), ELOCATE_VERSION);
+        assert_eq!(cell("data_sha256"), "");
         assert_eq!(cell("error"), "failed, badly");
         assert_eq!(header.iter().next_back(), Some("error"));
     }

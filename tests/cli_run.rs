@@ -55,6 +55,7 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
             "position_error_final",
             "position_error_mean",
             "projections",
+            "provenance",
             "rmse",
             "runtime_s",
             "scene",
@@ -80,6 +81,70 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
         );
     }
     assert!(summary["position_error_final"].as_f64().unwrap() < 1e-3);
+}
+
+fn sha256_hex(path: &std::path::Path) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(std::fs::read(path).unwrap())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+#[test]
+fn summary_names_the_files_by_their_sha256_the_overrides_and_the_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = repo("fixtures/cube.csv");
+    let scenario = repo("scenarios/cube.toml");
+    elocate()
+        .arg("run")
+        .arg(&scenario)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path())
+        .args([
+            "--no-recording",
+            "--set",
+            "filter.search=off",
+            "--set",
+            "filter.alpha=0.5",
+        ])
+        .assert()
+        .success();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    let p = &summary["provenance"];
+    assert_eq!(p["elocate_version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(p["data"]["sha256"], sha256_hex(&data), "{p}");
+    assert_eq!(p["data"]["path"], data.display().to_string());
+    assert_eq!(p["scenario"]["sha256"], sha256_hex(&scenario));
+    assert_eq!(p["scenario"]["path"], scenario.display().to_string());
+    assert_eq!(
+        p["overrides"],
+        serde_json::json!(["filter.search=off", "filter.alpha=0.5"])
+    );
+    let settings = &p["settings"];
+    assert_eq!(settings["scene"], "cube");
+    assert_eq!(settings["filter"]["alpha"], 0.5);
+    assert_eq!(settings["filter"]["search"], "off");
+    assert_eq!(
+        settings["filter"]["measurement_sd"],
+        serde_json::json!([2e-7, 2e-7, 2e-7])
+    );
+    for key in ["initial", "initial_sd", "process_sd", "beta", "kappa"] {
+        assert!(!settings["filter"][key].is_null(), "{key}: {settings}");
+    }
+    assert_eq!(settings["model"]["multipole_order"], 1);
+    assert_eq!(settings["medium"]["conductivity"], 0.04);
+    assert_eq!(settings["sensor"]["voltage"], 5.0);
+    assert_eq!(
+        settings["sensor"]["electrodes"].as_array().unwrap().len(),
+        4
+    );
+    assert!(settings["object"]["conductivity"].is_number());
+    assert!(settings["object"]["side"].is_number());
 }
 
 #[test]
@@ -172,7 +237,10 @@ fn smooth_writes_smoothed_estimates_and_their_summary() {
     let head = |line: Option<&str>| -> Vec<String> {
         line.unwrap().split(',').take(7).map(String::from).collect()
     };
-    assert_eq!(head(smoothed.lines().last()), head(estimates.lines().last()));
+    assert_eq!(
+        head(smoothed.lines().last()),
+        head(estimates.lines().last())
+    );
     assert_ne!(smoothed.lines().nth(1), estimates.lines().nth(1));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())

@@ -83,10 +83,14 @@ fn a_two_by_two_grid_gives_four_rows_in_order() {
         "rmse_d",
         "rmse_theta",
         "rmse_a",
-        "error",
     ] {
         column(&header, name);
     }
+    // Provenance, appended before `error`.
+    assert_eq!(
+        header[header.len() - 4..],
+        ["elocate_version", "scenario_sha256", "data_sha256", "error"]
+    );
     assert_eq!(rows.len(), 4);
     let combos: Vec<(String, String)> = rows.iter().map(|r| (r[1].clone(), r[2].clone())).collect();
     assert_eq!(
@@ -95,10 +99,29 @@ fn a_two_by_two_grid_gives_four_rows_in_order() {
             .map(|(a, b)| (a.to_string(), b.to_string()))
     );
     let error = column(&header, "position_error_final");
+    let digest = |path: &str| -> String {
+        use sha2::Digest;
+        sha2::Sha256::digest(std::fs::read(repo(path)).unwrap())
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    };
     for row in &rows {
         assert!(row[column(&header, "error")].is_empty());
         let e: f64 = row[error].parse().unwrap();
         assert!(e < 1e-3, "final centre error {e} in {row:?}");
+        assert_eq!(
+            row[column(&header, "elocate_version")],
+            env!("CARGO_PKG_VERSION")
+        );
+        assert_eq!(
+            row[column(&header, "scenario_sha256")],
+            digest("scenarios/sphere.toml")
+        );
+        assert_eq!(
+            row[column(&header, "data_sha256")],
+            digest("fixtures/sphere.csv")
+        );
     }
 }
 
@@ -175,6 +198,11 @@ fn ranges_seeds_and_batches() {
         .map(|r| r[column(&header, "seed")].as_str())
         .collect();
     assert_eq!(seeds, ["1", "2", "1", "2", "1", "2"]);
+    // Simulated records have no data file to hash.
+    assert!(
+        rows.iter()
+            .all(|r| r[column(&header, "data_sha256")].is_empty())
+    );
     // Different seeds, different records: the results differ.
     let d = column(&header, "final_d");
     assert_ne!(rows[0][d], rows[1][d]);
