@@ -2,6 +2,12 @@
 //! `[truth]` blocks. Rows at t_k = kΔt for k = 0..round(T/Δt); row k carries the control of the
 //! segment containing t_k; the sensor moves between rows by the exact unicycle motion; objects
 //! and walls stay fixed in the world; currents are the model's plus seeded Gaussian noise.
+//!
+//! The noise is reproducible from its seed alone, whatever the platform or the version of rand:
+//! the generator is ChaCha20 ([`rand_chacha::ChaCha20Rng`], whose stream rand_chacha documents
+//! as value-stable), seeded by rand_core's `seed_from_u64` (documented as value-stable), and the
+//! Gaussian draws are rand_distr 0.5's `Normal`, one per current, row by row, receiver by
+//! receiver. (`StdRng`, used before, may change its algorithm in any release of rand.)
 
 use crate::error::{InputError, Location};
 use crate::experiment::Experiment;
@@ -10,7 +16,14 @@ use crate::scenario::{Scenario, SimulateSettings};
 use crate::scene::SceneKind;
 use nalgebra::Vector2;
 use rand::SeedableRng;
+use rand_chacha::ChaCha20Rng;
 use rand_distr::{Distribution, Normal};
+
+/// The noise generator of `seed`: ChaCha20 seeded by `seed_from_u64`, the same stream on every
+/// platform and version (`simulate`, `sweep --seeds`, and tests that add noise).
+pub fn noise_rng(seed: u64) -> ChaCha20Rng {
+    ChaCha20Rng::seed_from_u64(seed)
+}
 
 /// The control of row k: that of the segment containing t_k (segments are half-open
 /// [start, end), the last row gets the last segment's).
@@ -78,7 +91,7 @@ fn simulate_with<const M: usize>(
     let sphere_world = pose.sensor_to_world(&sphere_sensor.center);
     let radius = truth[o + 2];
 
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut rng = noise_rng(seed);
     let noise = Normal::new(0.0, settings.noise_sd).map_err(|e| {
         InputError::at(
             Location::WholeFile(scenario.path.clone()),
@@ -167,4 +180,18 @@ fn check_geometry<const M: usize>(
         return Err("an electrode is outside the walls".into());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::RngCore;
+
+    /// The generator's stream is pinned: a change of rand_chacha or of rand_core's seeding that
+    /// altered it would change every simulated record.
+    #[test]
+    fn the_noise_stream_of_a_seed_is_fixed() {
+        let mut rng = super::noise_rng(1);
+        let first: Vec<u64> = (0..2).map(|_| rng.next_u64()).collect();
+        assert_eq!(first, [11413071731502626714, 2822430395410641094]);
+    }
 }

@@ -1,6 +1,8 @@
 //! The UKF against an independent implementation: filterpy's UKF of the same model at α = 1e-3
-//! on the sphere fixture (fixtures/reference/filterpy-sphere-alpha1e-3.csv, provenance in that
-//! folder's README). Every row's estimate and standard deviation must agree to 8e-4 of the
+//! (fixtures/reference/filterpy-sphere-alpha1e-3.csv, provenance in that folder's README) on the
+//! record it was computed from, fixtures/reference/filterpy-sphere-input.csv (the sphere fixture
+//! as simulated before the noise generator became ChaCha20; kept so that the reference stays
+//! valid without filterpy at hand). Every row's estimate and standard deviation must agree to 8e-4 of the
 //! standard deviation; measured: 2.9e-4 of it (the bound leaves a margin of about 2.75×).
 
 mod common;
@@ -20,7 +22,8 @@ fn estimates_and_standard_deviations_match_filterpy_at_every_row() {
         ],
     )
     .unwrap();
-    let experiment = load_experiment(&scenario, None).unwrap();
+    let input = repo("fixtures/reference/filterpy-sphere-input.csv");
+    let experiment = load_experiment(&scenario, Some(&input)).unwrap();
     let output = run(&scenario, &experiment, RunOptions::default()).unwrap();
     assert_eq!(output.projections, 0, "the reference has no projections");
     let text =

@@ -11,7 +11,6 @@ use elocate::output::Summary;
 use elocate::pipeline::load_experiment;
 use elocate::run::{Estimator, RunOptions, run};
 use elocate::scenario::Scenario;
-use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
 fn load(path: &str, overrides: &[&str]) -> Scenario {
@@ -28,7 +27,10 @@ fn summarise(
     let smoothed = output
         .table(Estimator::Smoother)
         .map(|t| Summary::of(&output, &t.records, 0.0));
-    (Summary::of(&output, &output.filter().records, 0.0), smoothed)
+    (
+        Summary::of(&output, &output.filter().records, 0.0),
+        smoothed,
+    )
 }
 
 fn final_errors(s: &Summary) -> (f64, f64) {
@@ -141,10 +143,14 @@ fn fresh_seeds_of_every_scenario() {
 fn the_smoother_improves_the_mean_error() {
     let scenario = load("scenarios/sphere.toml", &[]);
     let experiment = load_experiment(&scenario, None).unwrap();
-    let (filtered, smoothed) = summarise(&scenario, &experiment, RunOptions {
+    let (filtered, smoothed) = summarise(
+        &scenario,
+        &experiment,
+        RunOptions {
             smooth: true,
             ..RunOptions::default()
-        });
+        },
+    );
     let (f, s) = (filtered.truth.unwrap(), smoothed.unwrap().truth.unwrap());
     eprintln!(
         "sphere: mean centre error filtered {:.2} mm, smoothed {:.2} mm",
@@ -157,7 +163,7 @@ fn the_smoother_improves_the_mean_error() {
 /// The BEM recording with seeded Gaussian noise (σ = 2e-7 A, as in the scenarios).
 fn noisy_bem(scenario: &Scenario, seed: u64) -> Experiment {
     let mut experiment = load_experiment(scenario, None).unwrap();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut rng = elocate::simulate::noise_rng(seed);
     let noise = Normal::new(0.0, 2e-7).unwrap();
     for i in experiment.currents.iter_mut() {
         *i += noise.sample(&mut rng);

@@ -182,7 +182,7 @@ fn noise_has_the_requested_spread() {
 }
 
 #[test]
-fn the_same_seed_gives_the_same_file() {
+fn the_same_seed_gives_the_same_file_and_the_fixtures_are_reproduced() {
     let dir = tempfile::tempdir().unwrap();
     let scenario = repo("scenarios/sphere.toml");
     let write = |name: &str, seed: &str| {
@@ -211,21 +211,24 @@ fn the_same_seed_gives_the_same_file() {
         .unwrap()
         .to_string();
     assert_eq!(header, "t,v,omega,i1,i2,i3,true_d,true_theta,true_a");
-    // The bundled fixture is the scenario's own seed.
-    let fixture = std::fs::read(repo("fixtures/sphere.csv")).unwrap();
-    Command::cargo_bin("elocate")
-        .unwrap()
-        .arg("simulate")
-        .arg(&scenario)
-        .arg("--out")
-        .arg(dir.path().join("d.csv"))
-        .assert()
-        .success();
-    let again = std::fs::read(dir.path().join("d.csv")).unwrap();
-    assert!(
-        again == fixture,
-        "fixtures/sphere.csv is stale: regenerate it with `elocate simulate scenarios/sphere.toml --out fixtures/sphere.csv`"
-    );
+    // The bundled fixtures are their scenarios' own seeds, byte for byte.
+    for stem in ["sphere", "cube", "corner"] {
+        let fixture = std::fs::read(repo(&format!("fixtures/{stem}.csv"))).unwrap();
+        let out = dir.path().join(format!("{stem}.csv"));
+        Command::cargo_bin("elocate")
+            .unwrap()
+            .arg("simulate")
+            .arg(repo(&format!("scenarios/{stem}.toml")))
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .success();
+        let again = std::fs::read(&out).unwrap();
+        assert!(
+            again == fixture,
+            "fixtures/{stem}.csv is stale: regenerate it with `elocate simulate scenarios/{stem}.toml --out fixtures/{stem}.csv`"
+        );
+    }
 }
 
 #[test]

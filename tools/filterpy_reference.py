@@ -1,6 +1,6 @@
 # Reference for tests/filterpy_reference.rs: a filterpy UKF of the same model (SPEC §2–§4, dipole L = 1)
-# on fixtures/sphere.csv with alpha = 1e-3, sigma points redrawn before each update as SPEC §4 says.
-# Usage: python3 tools/filterpy_reference.py fixtures/sphere.csv 1 1e-3 fixtures/reference/filterpy-sphere-alpha1e-3.csv 0.146,0.494,0.0105 0.1,0.3,0.02
+# on fixtures/reference/filterpy-sphere-input.csv (the sphere fixture before ChaCha20 noise) with alpha = 1e-3, sigma points redrawn before each update as SPEC §4 says.
+# Usage: python3 tools/filterpy_reference.py fixtures/reference/filterpy-sphere-input.csv 1 1e-3 fixtures/reference/filterpy-sphere-alpha1e-3.csv 0.146,0.494,0.0105 0.1,0.3,0.02
 # Columns of the output: t, d, theta, a, sd_d, sd_theta, sd_a (the posterior after each row's update).
 import sys, numpy as np
 from filterpy.kalman import UnscentedKalmanFilter, MerweScaledSigmaPoints
