@@ -35,7 +35,9 @@ const SEEN_SIGMA: f64 = 3.0;
 /// Cells refined per start the bank keeps from the grid.
 const REFINED_PER_START: usize = 2;
 /// LM iterations given to each refined cell.
-const CELL_ITERATIONS: usize = 12;
+const CELL_ITERATIONS: usize = 8;
+/// Most rows a cell's refinement reads (evenly spread over the scored rows).
+const CELL_ROWS: usize = 120;
 
 /// Where a hypothesis started from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -423,7 +425,8 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     // Each picked cell is refined to its local optimum of the static world over the scored rows
     // (a few LM iterations), so that a cell a few centimetres from a close pass is not
     // misjudged; the refined worlds are ranked by their cost and kept 1 cm apart.
-    let scored: Vec<usize> = rows.iter().map(|(k, _)| *k).collect();
+    let stride = rows.len().div_ceil(CELL_ROWS).max(1);
+    let scored: Vec<usize> = rows.iter().step_by(stride).map(|(k, _)| *k).collect();
     let record = Record {
         poses,
         experiment,

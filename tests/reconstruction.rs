@@ -11,7 +11,6 @@ use elocate::output::Summary;
 use elocate::pipeline::load_experiment;
 use elocate::run::{Estimator, RunOptions, run};
 use elocate::scenario::Scenario;
-use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
 fn load(path: &str, overrides: &[&str]) -> Scenario {
@@ -164,7 +163,7 @@ fn the_smoother_improves_the_mean_error() {
 /// The BEM recording with seeded Gaussian noise (σ = 2e-7 A, as in the scenarios).
 fn noisy_bem(scenario: &Scenario, seed: u64) -> Experiment {
     let mut experiment = load_experiment(scenario, None).unwrap();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut rng = elocate::simulate::noise_rng(seed);
     let noise = Normal::new(0.0, 2e-7).unwrap();
     for i in experiment.currents.iter_mut() {
         *i += noise.sample(&mut rng);

@@ -83,10 +83,14 @@ fn a_two_by_two_grid_gives_four_rows_in_order() {
         "rmse_d",
         "rmse_theta",
         "rmse_a",
-        "error",
     ] {
         column(&header, name);
     }
+    // Provenance, appended before `error`.
+    assert_eq!(
+        header[header.len() - 4..],
+        ["elocate_version", "scenario_sha256", "data_sha256", "error"]
+    );
     assert_eq!(rows.len(), 4);
     let combos: Vec<(String, String)> = rows.iter().map(|r| (r[1].clone(), r[2].clone())).collect();
     assert_eq!(
@@ -95,10 +99,50 @@ fn a_two_by_two_grid_gives_four_rows_in_order() {
             .map(|(a, b)| (a.to_string(), b.to_string()))
     );
     let error = column(&header, "position_error_final");
+    let digest = |path: &str| -> String {
+        use sha2::Digest;
+        sha2::Sha256::digest(std::fs::read(repo(path)).unwrap())
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    };
     for row in &rows {
         assert!(row[column(&header, "error")].is_empty());
         let e: f64 = row[error].parse().unwrap();
         assert!(e < 1e-3, "final centre error {e} in {row:?}");
+        assert_eq!(
+            row[column(&header, "elocate_version")],
+            env!("CARGO_PKG_VERSION")
+        );
+        assert_eq!(
+            row[column(&header, "scenario_sha256")],
+            digest("scenarios/sphere.toml")
+        );
+        assert_eq!(
+            row[column(&header, "data_sha256")],
+            digest("fixtures/sphere.csv")
+        );
+    }
+}
+
+#[test]
+fn a_range_axis_reads_as_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let (header, rows) = sweep(
+        dir.path(),
+        "range.csv",
+        &[
+            "--vary",
+            "filter.initial.d=0.35:0.6:6",
+            "--set",
+            "filter.search=off",
+        ],
+    );
+    let d = column(&header, "filter.initial.d");
+    let values: Vec<&str> = rows.iter().map(|r| r[d].as_str()).collect();
+    assert_eq!(values, ["0.35", "0.4", "0.45", "0.5", "0.55", "0.6"]);
+    for row in &rows {
+        assert!(row[column(&header, "error")].is_empty(), "{row:?}");
     }
 }
 
@@ -154,6 +198,11 @@ fn ranges_seeds_and_batches() {
         .map(|r| r[column(&header, "seed")].as_str())
         .collect();
     assert_eq!(seeds, ["1", "2", "1", "2", "1", "2"]);
+    // Simulated records have no data file to hash.
+    assert!(
+        rows.iter()
+            .all(|r| r[column(&header, "data_sha256")].is_empty())
+    );
     // Different seeds, different records: the results differ.
     let d = column(&header, "final_d");
     assert_ne!(rows[0][d], rows[1][d]);
@@ -200,11 +249,21 @@ fn a_failed_run_is_a_row_with_its_error() {
 #[test]
 fn bad_sweep_arguments_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    for args in [
-        &["--vary", "filter.alpha"][..],
-        &["--seeds", "5..1"],
-        &["--shard", "3/2"],
-        &["--vary", "x=1:2:zero"],
+    for (args, rule) in [
+        (
+            &["--vary", "filter.alpha"][..],
+            "expected KEY=V1,V2,… or KEY=START:STOP:COUNT",
+        ),
+        (
+            &["--seeds", "5..1"],
+            "expected A..B with whole numbers A ≤ B",
+        ),
+        (&["--shard", "3/2"], "expected K/N with 1 ≤ K ≤ N"),
+        (&["--vary", "x=1:2:zero"], "COUNT must be a whole number"),
+        (
+            &["--jobs", "0"],
+            "--jobs must be a whole number of at least 1",
+        ),
     ] {
         let output = Command::cargo_bin("elocate")
             .unwrap()
@@ -217,5 +276,12 @@ fn bad_sweep_arguments_exit_2() {
             .unwrap();
         assert_eq!(output.status.code(), Some(2), "{args:?}");
         assert!(!dir.path().join("x.csv").exists());
+        // A usage error from the command line's parser, naming the argument and the rule.
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let usage = format!("invalid value '{}' for '{} <", args[1], args[0]);
+        assert!(
+            stderr.contains(&usage) && stderr.contains(rule),
+            "{args:?}: {stderr}"
+        );
     }
 }
