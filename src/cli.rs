@@ -113,6 +113,9 @@ pub struct SweepArgs {
     #[arg(long, value_name = "A..B", value_parser = clap::value_parser!(SeedRange))]
     pub seeds: Option<SeedRange>,
     /// The table to write.
+    /// Also refine each run's static world and add its columns and the Cramér–Rao bound.
+    #[arg(long)]
+    pub refine: bool,
     #[arg(long, value_name = "TABLE.csv")]
     pub out: PathBuf,
     /// Parallel jobs (default: all cores).

@@ -261,7 +261,7 @@ fn calibrate(args: CalibrateArgs) -> Result<i32, Error> {
 }
 
 fn sweep(args: SweepArgs) -> Result<i32, Error> {
-    let plan = sweep::SweepPlan::new(
+    let mut plan = sweep::SweepPlan::new(
         &args.scenario,
         &args.vary,
         args.seeds,
@@ -269,6 +269,7 @@ fn sweep(args: SweepArgs) -> Result<i32, Error> {
         &args.overrides,
         args.shard,
     )?;
+    plan.refine = args.refine;
     let pool = thread_pool(args.jobs)?;
     let table = pool
         .install(|| sweep::execute(&plan, std::io::IsTerminal::is_terminal(&std::io::stderr())));

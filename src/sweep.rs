@@ -171,6 +171,8 @@ pub struct SweepPlan {
     pub variants: Vec<Variant>,
     /// Whether the runs simulate their records.
     pub seeded: bool,
+    /// Whether each run also refines the static world (`--refine`).
+    pub refine: bool,
 }
 
 impl SweepPlan {
@@ -238,6 +240,7 @@ impl SweepPlan {
             axes,
             variants,
             seeded: seeds.is_some(),
+            refine: false,
         })
     }
 }
@@ -267,12 +270,19 @@ pub struct SweepRow {
     pub projections: Option<u64>,
     /// Seconds of the run.
     pub runtime_s: Option<f64>,
+    /// Whether the bank found the result ambiguous (false with `search = "off"`).
+    pub ambiguous: Option<bool>,
+    /// Hypotheses the bank ran (0 with `search = "off"`).
+    pub hypotheses: Option<usize>,
     /// Final a / side: the column exists (outer `Some`) for a cube only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub a_over_side: Option<Option<f64>>,
     /// The truth figures: the columns exist (`Some`) when any run had truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<TruthCells>,
+    /// The refinement's columns, with `--refine`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refined: Option<RefinedCells>,
     /// Version of elocate.
     pub elocate_version: &'static str,
     /// SHA-256 of the scenario file.
@@ -292,6 +302,27 @@ pub struct TruthCells {
     pub position_error_mean: Option<f64>,
     /// RMSE per state.
     pub rmse: Vec<Option<f64>>,
+}
+
+/// The refinement's columns of a [`SweepRow`]: the refined last-row state, the Cramér–Rao bound
+/// on the last centre and, with truth, the refined final centre error.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RefinedCells {
+    /// Refined final estimate per state.
+    pub final_state: Vec<Option<f64>>,
+    /// The bound on the final centre (m).
+    pub crlb_position: Option<f64>,
+    /// The refined final centre error (m): the column exists when any run had truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_error_final: Option<Option<f64>>,
+}
+
+/// What one run of a sweep reports.
+struct Outcome {
+    summary: Summary,
+    ambiguous: bool,
+    hypotheses: usize,
+    refined: Option<(Summary, f64)>,
 }
 
 /// The result table of a sweep.
@@ -327,7 +358,7 @@ impl SweepTable {
     }
 }
 
-fn run_variant(plan: &SweepPlan, variant: &Variant) -> Result<(Summary, Scenario), Error> {
+fn run_variant(plan: &SweepPlan, variant: &Variant) -> Result<Outcome, Error> {
     let started = Instant::now();
     let mut overrides = plan.overrides.clone();
     overrides.extend(
@@ -341,31 +372,60 @@ fn run_variant(plan: &SweepPlan, variant: &Variant) -> Result<(Summary, Scenario
         Some(seed) => crate::simulate::simulate(&scenario, Some(seed))?,
         None => load_experiment(&scenario, variant.data.as_deref())?,
     };
-    let output = run(&scenario, &experiment, RunOptions::default())?;
-    Ok((
-        Summary::of(
-            &output,
-            &output.filter().records,
-            started.elapsed().as_secs_f64(),
-        ),
-        scenario,
-    ))
+    let options = RunOptions {
+        refine: plan.refine,
+        ..RunOptions::default()
+    };
+    let output = run(&scenario, &experiment, options)?;
+    let runtime = started.elapsed().as_secs_f64();
+    let refined = output
+        .table(crate::run::Estimator::Refinement)
+        .zip(output.crlb.as_ref())
+        .map(|(table, crlb)| (Summary::of(&output, &table.records, runtime), crlb.position));
+    Ok(Outcome {
+        summary: Summary::of(&output, &output.filter().records, runtime),
+        ambiguous: output.search.as_ref().is_some_and(|s| s.ambiguous),
+        hypotheses: output.search.as_ref().map_or(0, |s| s.hypotheses.len()),
+        refined,
+    })
 }
 
 /// The header of a sweep table (see [`SweepRow`]).
-fn columns(axes: &[Axis], names: &[&str], cube: bool, with_truth: bool) -> Vec<String> {
+fn columns(
+    axes: &[Axis],
+    names: &[&str],
+    cube: bool,
+    with_truth: bool,
+    refine: bool,
+) -> Vec<String> {
     let mut columns = vec!["run".to_string()];
     columns.extend(axes.iter().map(|a| a.key.clone()));
     columns.extend(["seed".to_string(), "data".to_string()]);
     columns.extend(names.iter().map(|n| format!("final_{n}")));
     columns.extend(names.iter().map(|n| format!("final_sd_{n}")));
-    columns.extend(["nis_mean", "projections", "runtime_s"].map(String::from));
+    columns.extend(
+        [
+            "nis_mean",
+            "projections",
+            "runtime_s",
+            "ambiguous",
+            "hypotheses",
+        ]
+        .map(String::from),
+    );
     if cube {
         columns.push("a_over_side".into());
     }
     if with_truth {
         columns.extend(["position_error_final", "position_error_mean"].map(String::from));
         columns.extend(names.iter().map(|n| format!("rmse_{n}")));
+    }
+    if refine {
+        columns.extend(names.iter().map(|n| format!("refined_final_{n}")));
+        columns.push("crlb_position".into());
+        if with_truth {
+            columns.push("refined_position_error_final".into());
+        }
     }
     columns
         .extend(["elocate_version", "scenario_sha256", "data_sha256", "error"].map(String::from));
@@ -384,7 +444,7 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
     {
         bar.set_style(style);
     }
-    let results: Vec<Result<(Summary, Scenario), Error>> = plan
+    let results: Vec<Result<Outcome, Error>> = plan
         .variants
         .par_iter()
         .map(|v| {
@@ -401,7 +461,7 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
         .map_or(Vec::new(), |s| s.state_names().to_vec());
     let with_truth = results
         .iter()
-        .any(|r| r.as_ref().is_ok_and(|(s, _)| s.truth.is_some()));
+        .any(|r| r.as_ref().is_ok_and(|o| o.summary.truth.is_some()));
     let cube = base.as_ref().is_some_and(|s| s.side.is_some());
     let scenario_sha256 = file_sha256(&plan.scenario).unwrap_or_default();
     // Each CSV is hashed once, however many variants run on it.
@@ -436,11 +496,18 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
                 nis_mean: None,
                 projections: None,
                 runtime_s: None,
+                ambiguous: None,
+                hypotheses: None,
                 a_over_side: cube.then_some(None),
                 truth: with_truth.then(|| TruthCells {
                     position_error_final: None,
                     position_error_mean: None,
                     rmse: vec![None; names.len()],
+                }),
+                refined: plan.refine.then(|| RefinedCells {
+                    final_state: vec![None; names.len()],
+                    crlb_position: None,
+                    position_error_final: with_truth.then_some(None),
                 }),
                 elocate_version: ELOCATE_VERSION,
                 scenario_sha256: scenario_sha256.clone(),
@@ -448,7 +515,19 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
                 error: String::new(),
             };
             match result {
-                Ok((s, _)) => {
+                Ok(outcome) => {
+                    let s = &outcome.summary;
+                    row.ambiguous = Some(outcome.ambiguous);
+                    row.hypotheses = Some(outcome.hypotheses);
+                    if let (Some(cells), Some((refined, bound))) =
+                        (row.refined.as_mut(), &outcome.refined)
+                    {
+                        cells.final_state = refined.final_state.iter().copied().map(Some).collect();
+                        cells.crlb_position = Some(*bound);
+                        if let Some(error) = cells.position_error_final.as_mut() {
+                            *error = refined.truth.as_ref().map(|t| t.position_error_final);
+                        }
+                    }
                     row.final_state = s.final_state.iter().copied().map(Some).collect();
                     row.final_sd = s.final_sd.iter().copied().map(Some).collect();
                     row.nis_mean = Some(s.nis_mean);
@@ -472,7 +551,7 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
         })
         .collect();
     SweepTable {
-        columns: columns(&plan.axes, &names, cube, with_truth),
+        columns: columns(&plan.axes, &names, cube, with_truth, plan.refine),
         rows,
         failures,
     }

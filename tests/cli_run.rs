@@ -19,7 +19,7 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
         .arg(repo("scenarios/corner.toml"))
         .arg("--out")
         .arg(dir.path())
-        .args(["--no-recording", "--set", "filter.search=off"])
+        .arg("--no-recording")
         .assert()
         .success();
     let estimates = std::fs::read_to_string(dir.path().join("estimates.csv")).unwrap();
@@ -34,13 +34,14 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
             .unwrap();
-    // `warnings` is there only when something needs saying.
+    // `warnings` is there only when something needs saying, `runner_up` only when the bank has
+    // a hypothesis at another place.
     let mut keys: Vec<&str> = summary
         .as_object()
         .unwrap()
         .keys()
         .map(String::as_str)
-        .filter(|k| *k != "warnings")
+        .filter(|k| !["warnings", "runner_up"].contains(k))
         .collect();
     keys.sort_unstable();
     assert_eq!(
@@ -51,6 +52,7 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
             "final",
             "final_error",
             "final_sd",
+            "hypotheses",
             "missing_cells",
             "missing_rows",
             "nis_mean",

@@ -294,3 +294,42 @@ fn the_boundary_element_sphere_is_refined_to_a_tenth_of_a_millimetre() {
     // Measured: 0.005 mm (the filter: 0.21 mm).
     assert!(error < 0.15e-3, "{error}");
 }
+
+#[test]
+fn sweep_refine_adds_the_refined_columns_and_the_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("sweep.csv");
+    assert_cmd::Command::cargo_bin("elocate")
+        .unwrap()
+        .arg("sweep")
+        .arg(repo("scenarios/sphere.toml"))
+        .args(["--seeds", "1..3", "--refine", "--out"])
+        .arg(&table)
+        .assert()
+        .success();
+    let text = std::fs::read_to_string(&table).unwrap();
+    let mut rows = text.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    let (filtered, refined, bound) = (
+        column("position_error_final"),
+        column("refined_position_error_final"),
+        column("crlb_position"),
+    );
+    for name in ["refined_final_d", "refined_final_theta", "refined_final_a"] {
+        column(name);
+    }
+    let mut count = 0;
+    for row in rows {
+        let cells: Vec<f64> = row
+            .split(',')
+            .map(|c| c.parse::<f64>().unwrap_or(f64::NAN))
+            .collect();
+        // Measured: the refined error 5–7 × 10⁻⁵ m (the filter's 0.03–0.2 mm), the bound
+        // 3.3 × 10⁻⁵ m.
+        assert!(cells[refined] < 3.0 * cells[bound], "{row}");
+        assert!(cells[filtered] > 0.0, "{row}");
+        count += 1;
+    }
+    assert_eq!(count, 3);
+}
