@@ -35,13 +35,13 @@ const PROBE: u32 = 0x333333ff;
 const EMITTER: u32 = 0xff7f0eff;
 
 /// The colour of a table other than the filter's: the smoother green, the refinement purple, the
-/// bank's other hypotheses a faded blue.
+/// bank's other hypotheses a faded blue-grey (an opaque colour: the 2D views draw lines opaque).
 fn other_color(estimator: Estimator) -> u32 {
     match estimator {
         Estimator::Filter => ESTIMATE,
         Estimator::Smoother => 0x2ca02cff,
         Estimator::Refinement => 0x9467bdff,
-        Estimator::Hypothesis(_) => 0x1f77b455,
+        Estimator::Hypothesis(_) => 0x5a6e82ff,
     }
 }
 
@@ -472,7 +472,10 @@ fn log_scene(
         let style = Style {
             color: other_color(table.estimator),
             line: 0.001,
-            label: None,
+            label: match table.estimator {
+                Estimator::Hypothesis(_) => Some("other hypothesis"),
+                _ => Some("refined"),
+            },
         };
         let circles = rows
             .iter()
