@@ -20,9 +20,13 @@ use crate::world::StaticWorld;
 use nalgebra::{DMatrix, DVector, SVector, Vector2};
 use rayon::prelude::*;
 
-/// A hypothesis this far behind the best in log-likelihood (nats) is dropped: to overtake, it
-/// would have to gain a likelihood ratio of e⁵⁰ over the rest of the record.
-pub const PRUNE_NATS: f64 = 50.0;
+/// A hypothesis this far behind the best in log-likelihood (nats), and still losing a tenth of
+/// that over the last chunk, is dropped as hopeless: a filter that has diverged. The margin is
+/// wide on purpose: early in a record a filter with a tight wrong prior can lead one still
+/// converging on the truth by hundreds of nats (its smaller S pays less log det S), and the
+/// truth overtakes it only later (measured: 150 nats behind at a quarter of a record, 150
+/// ahead at its end).
+pub const PRUNE_NATS: f64 = 1000.0;
 /// The best and the runner-up cannot be told apart below this log-likelihood difference:
 /// ln 20, a likelihood ratio of 20 (the usual "strong evidence" threshold for a Bayes factor).
 pub const AMBIGUITY_NATS: f64 = 2.995_732_273_553_991;
@@ -255,9 +259,18 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     evaluations: usize,
 ) -> Vec<Start<N>> {
     let o = system.object_offset();
-    let others: Vec<usize> = (0..N).filter(|i| !(o..o + 3).contains(i)).collect();
+    // With the contrast estimated, cells are scored with an insulating reference (χ = −½); a
+    // negative amplitude then means a conductor. The contrast belongs to the object: it is not
+    // one of the other states fitted without it.
+    let contrast = system.contrast_index();
+    let others: Vec<usize> = (0..N)
+        .filter(|i| !(o..o + 3).contains(i) && Some(*i) != contrast)
+        .collect();
     let k_others = others.len();
     let mut far = with_object(base, o, &Vector2::new(1e3, 0.0), MIN_RADIUS);
+    if let Some(c) = contrast {
+        far[c] = -0.5;
+    }
     let Some(free) = system.observe(&far) else {
         return Vec::new();
     };
@@ -389,8 +402,12 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 rr += r.norm_squared();
             }
             let mut u = a.clone().cholesky()?.solve(&b);
-            let s = (a_ref * u[0].max(0.0).cbrt()).clamp(a_min, a_max) / a_ref;
-            let s = s.powi(3);
+            // A perfect conductor (χ = 1) perturbs −2 times as much as the insulating reference
+            // of the same radius (the dipole's χa³).
+            let conducting = contrast.is_some() && u[0] < 0.0;
+            let factor = if conducting { -2.0 } else { 1.0 };
+            let radius = (a_ref * (u[0] / factor).max(0.0).cbrt()).clamp(a_min, a_max);
+            let s = factor * (radius / a_ref).powi(3);
             if s != u[0] && k_others > 0 {
                 // The amplitude fixed at its bound: δw from the rest of the equations.
                 let sub = a.view((1, 1), (k_others, k_others)).into_owned();
@@ -400,7 +417,8 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             }
             u[0] = s;
             let score = rr - 2.0 * u.dot(&b) + (u.transpose() * &a * &u)[(0, 0)];
-            Some((score, a_ref * s.cbrt(), u))
+            // The radius, negative for a conductor.
+            Some((score, if conducting { -radius } else { radius }, u))
         })
         .collect();
 
@@ -438,7 +456,10 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let mut refined: Vec<(f64, Start<N>, Vector2<f64>)> = picked
         .par_iter()
         .map(|(cell, a, u)| {
-            let mut x = with_object(&far, o, cell, *a);
+            let mut x = with_object(&far, o, cell, a.abs());
+            if let Some(c) = contrast {
+                x[c] = if *a < 0.0 { 1.0 } else { -0.5 };
+            }
             for (c, &i) in others.iter().enumerate() {
                 x[i] += u[1 + c];
             }
@@ -460,7 +481,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     let mut sd = *base_sd;
                     sd[o] = 0.6 * h;
                     sd[o + 1] = (0.6 * h / cell.norm().max(h)).min(0.5);
-                    sd[o + 2] = (0.5 * a).clamp(2e-3, 1e-2);
+                    sd[o + 2] = (0.5 * a.abs()).clamp(2e-3, 1e-2);
                     let start = Start {
                         x,
                         sd,
@@ -504,8 +525,8 @@ impl<const N: usize, const M: usize> Running<'_, N, M> {
 
 /// Runs every start's filter over the record, side by side in chunks of rows. After each chunk a
 /// hypothesis more than [`PRUNE_NATS`] behind the leader, and still losing to it over that chunk,
-/// is dropped (two always run on; nothing is dropped for its likelihood in the first tenth of the
-/// record), and one
+/// is dropped (two always run on; nothing is dropped for its likelihood in the first quarter of
+/// the record, while filters are still converging), and one
 /// that has converged onto a better one (object centre, radius and walls within 1 mm) is merged
 /// into it. `template` supplies the sigma weights and Rm; `frames` are the rows whose posterior
 /// each outcome keeps for drawing. Hypotheses within [`AMBIGUITY_NATS`] of the best are ordered
@@ -566,9 +587,9 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 .log_likelihood
                 .total_cmp(&running[a].outcome.log_likelihood)
         });
-        if end < rows && end >= rows / 10 {
+        if end < rows && end >= rows / 4 {
             // Hopeless: more than PRUNE_NATS behind the leader over the record so far, and
-            // still losing to it, by a fifth of that, over the last chunk. A filter whose
+            // still losing to it, by a tenth of that, over the last chunk. A filter whose
             // object is not yet in view loses nothing on the walls' rows; one still
             // converging gains on the leader; only one that explains the rows now coming in
             // worse than the leader, on top of a deficit, is dropped.
@@ -579,7 +600,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 let r = &running[i];
                 let behind = best.is_some_and(|(b, gain)| {
                     r.outcome.log_likelihood < b - PRUNE_NATS
-                        && r.chunk_gain() < gain - PRUNE_NATS / 5.0
+                        && r.chunk_gain() < gain - PRUNE_NATS / 10.0
                 });
                 let merged = kept
                     .iter()

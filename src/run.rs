@@ -216,10 +216,15 @@ pub struct RunOutput {
     pub repairs: u64,
     /// What the record lacks.
     pub missing: MissingCounts,
+    /// With the contrast estimated: the correlation of a and χ in the filter's last covariance
+    /// (near ±1 when the record determines only χa³).
+    pub contrast_correlation: Option<f64>,
     /// Wall-clock seconds of the estimators.
     pub filter_seconds: f64,
     /// Cube side, for a/side.
     pub side: Option<f64>,
+    /// Water conductivity γ (S/m), for the conductivity a contrast implies.
+    pub medium_conductivity: f64,
     /// Electrodes of the probe (for drawing).
     pub electrodes: Vec<crate::model::Electrode>,
 }
@@ -268,12 +273,18 @@ fn run_with<const M: usize>(
     options: RunOptions,
 ) -> Result<RunOutput, Error> {
     let model = scenario.measurement_model::<M>()?;
-    match scenario.scene {
-        SceneKind::Sphere | SceneKind::Cube => {
+    match (scenario.scene, scenario.estimate_contrast) {
+        (SceneKind::Sphere | SceneKind::Cube, false) => {
             reconstruct::<3, M, _>(&SphereSystem::new(model), scenario, experiment, options)
         }
-        SceneKind::Corner => {
+        (SceneKind::Sphere | SceneKind::Cube, true) => {
+            reconstruct::<4, M, _>(&SphereSystem::new(model), scenario, experiment, options)
+        }
+        (SceneKind::Corner, false) => {
             reconstruct::<6, M, _>(&CornerSystem::new(model), scenario, experiment, options)
+        }
+        (SceneKind::Corner, true) => {
+            reconstruct::<7, M, _>(&CornerSystem::new(model), scenario, experiment, options)
         }
     }
 }
@@ -433,6 +444,8 @@ fn residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// The filter from one start over the whole record: its table, and the smoother's steps.
 struct FilterPass<const N: usize> {
     records: Vec<StepRecord>,
+    /// The last row's posterior covariance.
+    last_p: SMatrix<f64, N, N>,
     steps: Vec<SmootherStep<N>>,
     projections: u64,
     repairs: u64,
@@ -452,6 +465,7 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     ukf.p = SMatrix::from_diagonal(&start.sd.component_mul(&start.sd));
     let mut records = Vec::with_capacity(rows);
     let mut steps = Vec::with_capacity(if smooth { rows } else { 0 });
+    let mut last_p = ukf.p;
     for k in 0..rows {
         let before = ukf.projections;
         let (innovation, x, p, prediction) =
@@ -473,12 +487,14 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         );
         record.projections = (ukf.projections - before) as u32;
         records.push(record);
+        last_p = p;
         if smooth {
             steps.push(SmootherStep { x, p, prediction });
         }
     }
     Ok(FilterPass {
         records,
+        last_p,
         steps,
         projections: ukf.projections,
         repairs: ukf.repairs,
@@ -692,8 +708,14 @@ where
         projections: pass.projections,
         repairs: pass.repairs,
         missing: MissingCounts::of(experiment),
+        contrast_correlation: system.contrast_index().map(|c| {
+            let a = system.object_offset() + 2;
+            let p = &pass.last_p;
+            p[(a, c)] / (p[(a, a)] * p[(c, c)]).sqrt().max(f64::MIN_POSITIVE)
+        }),
         filter_seconds: started.elapsed().as_secs_f64(),
         side: scenario.side,
+        medium_conductivity: scenario.medium_conductivity,
         electrodes: scenario.electrodes.clone(),
     })
 }

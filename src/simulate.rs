@@ -111,6 +111,11 @@ fn simulate_with<const M: usize>(
         ignored: Vec::new(),
     };
     let mut state = vec![0.0; n];
+    // With the conductivity estimated, the true contrast χ comes from the truth (last state).
+    let contrast = scenario.estimate_contrast.then(|| truth[n - 1]);
+    if let Some(chi) = contrast {
+        state[n - 1] = chi;
+    }
     for k in 0..rows {
         let t = k as f64 * settings.dt;
         let (v, omega) = segment_control(settings, t);
@@ -135,14 +140,16 @@ fn simulate_with<const M: usize>(
                 format!("the simulated path is not physical at t = {t} s: {rule}"),
             )
         })?;
-        let currents = model
-            .currents(Some(&sphere), corner.as_ref())
-            .ok_or_else(|| {
-                InputError::at(
-                    Location::WholeFile(scenario.path.clone()),
-                    format!("the simulated geometry at t = {t} s is outside the model's domain"),
-                )
-            })?;
+        let currents = match contrast {
+            Some(chi) => model.currents_with_contrast(&sphere, corner.as_ref(), chi),
+            None => model.currents(Some(&sphere), corner.as_ref()),
+        }
+        .ok_or_else(|| {
+            InputError::at(
+                Location::WholeFile(scenario.path.clone()),
+                format!("the simulated geometry at t = {t} s is outside the model's domain"),
+            )
+        })?;
         experiment.t.push(t);
         experiment.v.push(v);
         experiment.omega.push(omega);

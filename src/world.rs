@@ -27,6 +27,11 @@ pub trait StaticWorld<const N: usize, const M: usize>: System<N, M, Control = Co
     /// a fit must be able to reach a true world that passes close to the probe or a wall.
     fn admissible(&self, x: &SVector<f64, N>) -> bool;
 
+    /// Index of the object's contrast χ, when the state estimates it.
+    fn contrast_index(&self) -> Option<usize> {
+        None
+    }
+
     /// The object's centre in the sensor frame of the state `x`.
     fn center(&self, x: &SVector<f64, N>) -> Vector2<f64> {
         let o = self.object_offset();

@@ -146,6 +146,48 @@ impl<const M: usize> MeasurementModel<M> {
         r
     }
 
+    /// R for a sphere whose contrast χ = (γs − γ)/(γs + 2γ) is given (an estimated conductivity)
+    /// instead of the model's: κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.
+    pub fn resistance_with_contrast(
+        &self,
+        sphere: &Sphere,
+        corner: Option<&Corner>,
+        chi: f64,
+    ) -> SMatrix<f64, M, M> {
+        let mut kappa = [0.0; MAX_MULTIPOLE_ORDER];
+        for (l, k) in kappa.iter_mut().enumerate().take(self.order) {
+            let l = (l + 1) as f64;
+            *k = -3.0 * l * chi / (2.0 * l + 1.0 + (l - 1.0) * chi);
+        }
+        let mut r = self.free_space
+            + sphere_resistance_with_kappa(
+                &self.probe,
+                self.medium_conductivity,
+                sphere,
+                &kappa[..self.order],
+                (&self.bonnet.0, &self.bonnet.1),
+            );
+        if let Some(corner) = corner {
+            r += wall_resistance(&self.probe, self.medium_conductivity, corner);
+        }
+        r
+    }
+
+    /// The receivers' currents for a sphere of contrast χ (see
+    /// [`MeasurementModel::resistance_with_contrast`]).
+    pub fn currents_with_contrast(
+        &self,
+        sphere: &Sphere,
+        corner: Option<&Corner>,
+        chi: f64,
+    ) -> Option<SVector<f64, M>> {
+        currents_from_resistance(
+            self.resistance_with_contrast(sphere, corner, chi),
+            self.voltage,
+        )
+        .map(|i| i.component_mul(&self.gains))
+    }
+
     /// The same model read through receivers of the given gains.
     pub fn with_gains(mut self, gains: SVector<f64, M>) -> Self {
         self.gains = gains;

@@ -330,6 +330,30 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
         }
         object.insert(table.estimator.label(), block);
     }
+    if let Some(chi_index) = output.state_names.iter().position(|n| *n == "chi") {
+        let chi = filter.final_state[chi_index];
+        let correlation = output.contrast_correlation.unwrap_or(0.0);
+        // γs = γ (1 + 2χ)/(1 − χ), from χ = (γs − γ)/(γs + 2γ).
+        let conductivity = if chi >= 1.0 - 1e-9 {
+            json!("inf")
+        } else {
+            json!(output.medium_conductivity * (1.0 + 2.0 * chi) / (1.0 - chi))
+        };
+        object.insert(
+            "object".into(),
+            json!({
+                "chi": chi,
+                "conductivity": conductivity,
+                "kind": if chi < 0.0 { "insulating" } else { "conducting" },
+                "a_chi_correlation": correlation,
+            }),
+        );
+        if correlation.abs() > 0.95 {
+            warnings.push(format!(
+                "the record cannot separate chi from a: their final correlation is {correlation:.3}, so only chi·a³ is determined; a closer pass, or multipole_order > 1 with the object near the probe, separates them"
+            ));
+        }
+    }
     object.insert("missing_rows".into(), json!(output.missing.rows));
     object.insert("partial_rows".into(), json!(output.missing.partial_rows));
     object.insert("missing_cells".into(), json!(output.missing.cells));

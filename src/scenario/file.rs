@@ -54,7 +54,7 @@ pub struct ElectrodeFile {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectFile {
-    pub conductivity: Spanned<f64>,
+    pub conductivity: Spanned<ConductivityFile>,
     #[serde(default)]
     pub side: Option<Spanned<f64>>,
 }
@@ -90,6 +90,14 @@ pub struct FilterFile {
     pub search: Option<Spanned<SearchFile>>,
     #[serde(default)]
     pub bank_size: Option<Spanned<i64>>,
+}
+
+/// `object.conductivity`: a number (S/m, `inf` for a perfect conductor) or `"estimate"`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum ConductivityFile {
+    Value(f64),
+    Word(String),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]

@@ -29,6 +29,9 @@ pub const CUBE_EQUIVALENT_INSULATING: f64 = 0.6389;
 /// The same for a perfectly conducting cube: a = 0.6619 L.
 pub const CUBE_EQUIVALENT_CONDUCTING: f64 = 0.6619;
 
+/// Defaults of the contrast χ when it is estimated: `initial`, `initial_sd`, `process_sd`.
+pub const DEFAULT_CHI: (f64, f64, f64) = (0.0, 0.5, 0.0);
+
 /// Default number of filters in the bank of hypotheses.
 pub const DEFAULT_BANK_SIZE: usize = 8;
 /// Most filters in the bank.
@@ -131,8 +134,10 @@ pub struct Scenario {
     pub electrodes: Vec<Electrode>,
     /// Per-receiver gains (`[sensor] gains`, default 1): predicted currents are multiplied by them.
     pub gains: Vec<f64>,
-    /// Object conductivity γs.
+    /// Object conductivity γs (unused when `estimate_contrast`).
     pub object_conductivity: ObjectConductivity,
+    /// Whether the object's contrast χ is a state (`object.conductivity = "estimate"`).
+    pub estimate_contrast: bool,
     /// Cube side (scene `cube`).
     pub side: Option<f64>,
     /// Multipole order L.
@@ -171,7 +176,7 @@ impl Scenario {
 
     /// The state names of the scene.
     pub fn state_names(&self) -> &'static [&'static str] {
-        self.scene.state_names()
+        self.scene.state_names_with(self.estimate_contrast)
     }
 
     /// The file stem, naming the default output folder `out/<stem>/`.
@@ -255,10 +260,20 @@ impl Validator<'_> {
         let electrodes = self.electrodes(&raw.sensor.electrodes)?;
         let gains = self.gains(raw.sensor.gains.as_ref(), electrodes.len() - 1)?;
 
-        let (object_conductivity, side) = match &raw.object {
-            None => (ObjectConductivity::Finite(0.0), None),
+        let (object_conductivity, side, contrast) = match &raw.object {
+            None => (ObjectConductivity::Finite(0.0), None, false),
             Some(object) => {
-                let g = *object.get_ref().conductivity.get_ref();
+                let conductivity = &object.get_ref().conductivity;
+                let (g, contrast) = match conductivity.get_ref() {
+                    file::ConductivityFile::Value(g) => (*g, false),
+                    file::ConductivityFile::Word(w) if w == "estimate" => (0.0, true),
+                    file::ConductivityFile::Word(w) => {
+                        return Err(self.err(
+                            conductivity.span(),
+                            format!("object.conductivity must be a number (S/m; inf for a perfect conductor) or \"estimate\", got \"{w}\""),
+                        ));
+                    }
+                };
                 if g.is_nan() || g < 0.0 {
                     return Err(self.err(
                         object.get_ref().conductivity.span(),
@@ -272,7 +287,7 @@ impl Validator<'_> {
                     Some(side) => Some(self.positive(side, "object.side")?),
                     None => None,
                 };
-                (ObjectConductivity::from_value(g), side)
+                (ObjectConductivity::from_value(g), side, contrast)
             }
         };
         if scene == SceneKind::Cube && side.is_none() {
@@ -295,7 +310,7 @@ impl Validator<'_> {
             }
         };
 
-        let names = scene.state_names();
+        let names = scene.state_names_with(contrast);
         let f = &raw.filter;
         let search = match &f.search {
             Some(s) if *s.get_ref() == file::SearchFile::Off => {
@@ -324,10 +339,12 @@ impl Validator<'_> {
                 Search::Bank { size }
             }
         };
-        let (initial, object_initial) = self.initial(scene, f, search)?;
-        let initial_sd = self.states(&f.initial_sd, names, "filter.initial_sd", true)?;
+        let (initial, object_initial) = self.initial(scene, contrast, f, search)?;
+        let initial_sd =
+            self.states_defaulted(&f.initial_sd, names, "filter.initial_sd", DEFAULT_CHI.1)?;
         self.all_positive(&f.initial_sd, "filter.initial_sd")?;
-        let process_sd = self.states(&f.process_sd, names, "filter.process_sd", true)?;
+        let process_sd =
+            self.states_defaulted(&f.process_sd, names, "filter.process_sd", DEFAULT_CHI.2)?;
         self.non_negative(&f.process_sd, "filter.process_sd")?;
         let measurement_sd = self.measurement_sd(&f.measurement_sd, electrodes.len() - 1)?;
         let alpha = match &f.alpha {
@@ -416,6 +433,7 @@ impl Validator<'_> {
             electrodes,
             gains,
             object_conductivity,
+            estimate_contrast: contrast,
             side,
             multipole_order,
             filter: FilterSettings {
@@ -546,10 +564,11 @@ impl Validator<'_> {
     fn initial(
         &self,
         scene: SceneKind,
+        contrast: bool,
         f: &file::FilterFile,
         search: Search,
     ) -> Result<(Vec<f64>, bool), InputError> {
-        let names = scene.state_names();
+        let names = scene.state_names_with(contrast);
         let o = scene.sphere_offset();
         let object = &names[o..o + 3];
         let given: Vec<&str> = f.initial.as_ref().map_or_else(Vec::new, |t| {
@@ -606,7 +625,37 @@ impl Validator<'_> {
             values[o + 1] = 0.0;
             values[o + 2] = 0.01;
         }
+        if contrast && values[names.len() - 1].is_nan() {
+            values[names.len() - 1] = DEFAULT_CHI.0;
+        }
         Ok((values, object_initial))
+    }
+
+    /// [`Validator::states`] with every state required except the contrast `chi`, which
+    /// takes `chi_default` when it is left out.
+    fn states_defaulted(
+        &self,
+        table: &StateTable,
+        names: &[&str],
+        what: &str,
+        chi_default: f64,
+    ) -> Result<Vec<f64>, InputError> {
+        let mut values = self.states(table, names, what, false)?;
+        for (value, name) in values.iter_mut().zip(names) {
+            if value.is_nan() {
+                if *name != "chi" {
+                    return Err(self.err(
+                        table.span(),
+                        format!(
+                            "{what}: missing state `{name}`; this scene's states are {}",
+                            names.join(", ")
+                        ),
+                    ));
+                }
+                *value = chi_default;
+            }
+        }
+        Ok(values)
     }
 
     fn all_positive(&self, table: &StateTable, what: &str) -> Result<(), InputError> {
@@ -670,6 +719,15 @@ impl Validator<'_> {
     ) -> Result<(), String> {
         let o = scene.sphere_offset();
         let (d, theta, a) = (state[o], state[o + 1], state[o + 2]);
+        if state.len() > scene.state_names().len() {
+            let chi = state[state.len() - 1];
+            let (lo, hi) = crate::scene::systems::CONTRAST_RANGE;
+            if !(lo..=hi).contains(&chi) {
+                return Err(format!(
+                    "the contrast chi must lie in [{lo}, {hi}] (an insulator to a perfect conductor), got {chi}"
+                ));
+            }
+        }
         if d <= 0.0 {
             return Err(format!("d must be positive, got {d}"));
         }

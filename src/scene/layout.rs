@@ -19,6 +19,10 @@ pub enum SceneKind {
 pub const SPHERE_STATES: [&str; 3] = ["d", "theta", "a"];
 /// Corner state names, in state order.
 pub const CORNER_STATES: [&str; 6] = ["dx", "dy", "theta_c", "d", "theta", "a"];
+/// Sphere and cube state names with the contrast χ = (γs − γ)/(γs + 2γ) estimated.
+pub const SPHERE_CHI_STATES: [&str; 4] = ["d", "theta", "a", "chi"];
+/// Corner state names with the contrast χ estimated.
+pub const CORNER_CHI_STATES: [&str; 7] = ["dx", "dy", "theta_c", "d", "theta", "a", "chi"];
 
 impl SceneKind {
     /// Its name as written in a scenario.
@@ -38,9 +42,22 @@ impl SceneKind {
         }
     }
 
-    /// Whether state `index` is an angle (wrapped to (−π, π]).
+    /// Whether state `index` is an angle (wrapped to (−π, π]). The contrast χ, appended after
+    /// the scene's own states when it is estimated, is not.
     pub fn is_angle(self, index: usize) -> bool {
-        matches!(self.state_names()[index], "theta" | "theta_c")
+        matches!(
+            self.state_names().get(index),
+            Some(&"theta") | Some(&"theta_c")
+        )
+    }
+
+    /// The state names with the object's contrast χ appended when it is estimated.
+    pub fn state_names_with(self, estimate_contrast: bool) -> &'static [&'static str] {
+        match (self, estimate_contrast) {
+            (_, false) => self.state_names(),
+            (Self::Sphere | Self::Cube, true) => &SPHERE_CHI_STATES,
+            (Self::Corner, true) => &CORNER_CHI_STATES,
+        }
     }
 
     /// Index of the sphere's d in the state; θ and a follow it.
