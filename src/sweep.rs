@@ -618,11 +618,18 @@ mod tests {
             nis_mean: Some(1.5),
             projections: Some(2),
             runtime_s: None,
+            ambiguous: Some(true),
+            hypotheses: Some(8),
             a_over_side: Some(None),
             truth: Some(TruthCells {
                 position_error_final: None,
                 position_error_mean: Some(1e-3),
                 rmse: vec![None; 3],
+            }),
+            refined: Some(RefinedCells {
+                final_state: vec![Some(0.2), None, None],
+                crlb_position: Some(3e-5),
+                position_error_final: Some(None),
             }),
             elocate_version: ELOCATE_VERSION,
             scenario_sha256: "ab".into(),
@@ -630,7 +637,7 @@ mod tests {
             error: "failed, badly".into(),
         };
         let table = SweepTable {
-            columns: columns(&axes, &names, true, true),
+            columns: columns(&axes, &names, true, true, true),
             rows: vec![row],
             failures: 1,
         };
@@ -645,6 +652,11 @@ mod tests {
         assert_eq!(cell("final_theta"), "");
         assert_eq!(cell("projections"), "2");
         assert_eq!(cell("a_over_side"), "");
+        assert_eq!(cell("ambiguous"), "true");
+        assert_eq!(cell("hypotheses"), "8");
+        assert_eq!(cell("refined_final_d"), "0.2");
+        assert_eq!(cell("crlb_position"), "0.00003");
+        assert_eq!(cell("refined_position_error_final"), "");
         assert_eq!(cell("position_error_mean"), "0.001");
         assert_eq!(cell("elocate_version"), ELOCATE_VERSION);
         assert_eq!(cell("data_sha256"), "");

@@ -16,8 +16,7 @@ fn the_contrast_form_of_the_multipoles_matches_the_conductivity_form() {
     let probe = Probe::<3>::from_slice(&electrodes).unwrap();
     let sphere = Sphere::from_polar(0.12, 0.5, 0.03);
     for gs in [0.0, 0.004, 0.04, 0.4, 40.0] {
-        let model =
-            MeasurementModel::new(probe.clone(), 0.04, 5.0, ObjectConductivity::Finite(gs), 8);
+        let model = MeasurementModel::new(probe, 0.04, 5.0, ObjectConductivity::Finite(gs), 8);
         let chi = ObjectConductivity::Finite(gs).contrast(0.04);
         let by_conductivity = model.resistance(Some(&sphere), None);
         let by_contrast = model.resistance_with_contrast(&sphere, None, chi);
