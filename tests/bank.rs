@@ -68,7 +68,7 @@ fn a_symmetric_probe_started_on_the_wrong_side_is_ambiguous_with_one_hypothesis_
     let best = hypothesis_errors(&output)
         .into_iter()
         .fold(f64::INFINITY, f64::min);
-    // Measured: 0.27 mm.
+    // Measured: 0.22 mm.
     assert!(best < 3e-3, "closest hypothesis {best} m");
 }
 
@@ -77,7 +77,7 @@ fn a_lateral_pair_resolves_the_mirror() {
     let experiment = simulated("tests/data/lateral.toml");
     let output = reconstruct("tests/data/lateral.toml", &[], &experiment);
     assert!(!output.search.as_ref().unwrap().ambiguous);
-    // Measured: 0.12 mm, on the left (θ > 0) though the first estimate was on the right.
+    // Measured: 0.77 mm, on the left (θ > 0) though the first estimate was on the right.
     let error = final_error(&output);
     assert!(error < 3e-3, "{error}");
 }
@@ -88,15 +88,15 @@ fn in_a_corner_the_walls_resolve_the_mirror() {
     let experiment = elocate::pipeline::load_experiment(&load(scenario, &[]), None).unwrap();
     let output = reconstruct(scenario, &[set("filter.initial.theta", -0.40)], &experiment);
     assert!(!output.search.as_ref().unwrap().ambiguous);
-    // Measured: 0.14 mm.
+    // Measured: 0.30 mm.
     let error = final_error(&output);
     assert!(error < 2e-3, "{error}");
 }
 
 /// From 30 poor first estimates of the sphere on a grid (d 0.35–0.60 m, θ −0.3–0.5 rad, the walls
-/// right), the bank ends within 2 mm from all 30 (measured 1.11 mm each: the grid search does not
-/// depend on the first estimate). The single filter of `search = "off"` ends within 2 mm from 1
-/// of the 30 (measured: 1.07 mm once, 8 mm to 0.77 m otherwise).
+/// right), the bank ends within 2 mm from all 30 (measured 1.48 mm each: the grid search does not
+/// depend on the first estimate). The single filter of `search = "off"` ends within 2 mm from 2
+/// of the 30 (measured: 0.68 and 1.39 mm, 2.9 mm to 0.92 m otherwise).
 #[test]
 fn from_thirty_poor_first_estimates_in_a_corner_at_least_29_end_within_2_mm() {
     let path = "tests/data/corner-ahead.toml";
@@ -135,7 +135,7 @@ fn without_an_object_initial_the_fixtures_are_found() {
     let scenario = Scenario::parse(&repo(corner), text, &[]).unwrap();
     assert!(!scenario.filter.object_initial);
     let output = run(&scenario, &experiment, RunOptions::default()).unwrap();
-    // Measured: 0.34 mm.
+    // Measured: 0.30 mm.
     assert!(final_error(&output) < 2e-3, "{}", final_error(&output));
     assert!(!output.search.as_ref().unwrap().ambiguous);
 
@@ -161,7 +161,7 @@ fn without_an_object_initial_the_fixtures_are_found() {
         let best = hypothesis_errors(&output)
             .into_iter()
             .fold(f64::INFINITY, f64::min);
-        // Measured: 0.27 mm (sphere), 0.41 mm (cube).
+        // Measured: 0.22 mm (sphere), 0.03 mm (cube).
         assert!(best < 2e-3, "{path}: {best}");
     }
 }

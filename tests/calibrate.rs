@@ -88,11 +88,11 @@ fn known_gains_are_recovered_to_a_tenth_of_a_percent_and_the_noise_to_five() {
     );
     let calibrated = elocate::scenario::Scenario::load(&out, &[]).unwrap();
     for (fitted, truth) in calibrated.gains.iter().zip(GAINS) {
-        // Measured: within 2e-6 relative.
+        // Measured: within 1e-6 relative.
         assert!((fitted / truth - 1.0).abs() < 1e-3, "{fitted} vs {truth}");
     }
     for sd in &calibrated.filter.measurement_sd {
-        // The simulation's σ is 0.2 µA; measured within 3 %.
+        // The simulation's σ is 0.2 µA; measured within 2.5 %.
         assert!((sd / 2e-7 - 1.0).abs() < 0.05, "{sd}");
     }
     // Every other key is kept, and the data still resolves from the new file's folder.
@@ -138,10 +138,11 @@ fn calibrate_then_run_on_a_gain_skewed_record_ends_within_2_mm() {
                 .unwrap();
         summary["position_error_final"].as_f64().unwrap()
     };
-    // Measured: 0.27 mm.
+    // Measured: 0.26 mm.
     let calibrated_error = final_error(&calibrated, &[]);
     assert!(calibrated_error < 2e-3, "{calibrated_error}");
-    // The same record read as if the receivers were ideal: far off (measured: over a metre).
+    // The same record read as if the receivers were ideal, by the single filter: far off
+    // (measured: 5.24 m; the bank ends 0.23 m off).
     let ideal = final_error(
         &scenario,
         &[

@@ -77,8 +77,8 @@ fn a_row_with_every_current_missing_only_predicts() {
 }
 
 /// The sphere fixture with one row in ten of i2 blanked: those rows keep i1 and i3. Measured:
-/// 100 partial rows, 100 missing cells, no row without currents; the final centre error moves from
-/// 0.27 mm to 0.27 mm.
+/// 100 partial rows and one row without currents, 103 missing cells; the final centre error is
+/// 0.20 mm (0.22 mm with every current).
 #[test]
 fn blanked_cells_are_counted_apart_and_their_rows_still_update() {
     let dir = tempfile::tempdir().unwrap();

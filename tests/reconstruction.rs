@@ -202,7 +202,7 @@ fn bem_sphere_series_beats_the_dipole() {
         );
         errors.push(worst);
     }
-    // Measured: L = 8 1.33 mm (radius 0.11 mm); L = 1 6.98 mm (radius 1.05 mm).
+    // Measured: L = 8 1.02 mm (radius 0.22 mm); L = 1 7.18 mm (radius 1.17 mm).
     assert!(errors[0] < 2e-3, "L = 8: {}", errors[0]);
     assert!(
         errors[0] * 2.0 < errors[1],
@@ -227,7 +227,7 @@ fn bem_cube_equivalent_radius() {
             "BEM cube, seed {seed}: a/side = {ratio:.4}, final centre error {:.3} mm",
             p * 1e3
         );
-        // Measured: a/side 0.620–0.629, centre error 1.7–1.8 mm. The dipole-equivalent value is
+        // Measured: a/side 0.618–0.627, centre error 1.4–2.3 mm. The dipole-equivalent value is
         // 0.6389; near the probe the cube's higher moments pull the fitted sphere a little smaller.
         assert!((0.58..0.70).contains(&ratio), "a/side = {ratio}");
         assert!(p < 5e-3);

@@ -3,31 +3,13 @@
 //! correct across θ = ±π (the oracle is rotational symmetry: the same record turned by π never
 //! crosses the cut), and fed exactly the prior the filter used.
 
+mod common;
+
 use approx::assert_relative_eq;
+use common::systems::{Linear, Rotating, observation, transition};
 use elocate::filter::{SigmaWeights, SmootherStep, System, Ukf, rts_smooth};
 use elocate::model::wrap_angle;
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
-
-/// x⁺ = F x + B u, z = H x.
-struct Linear;
-
-fn transition(dt: f64) -> Matrix3<f64> {
-    Matrix3::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.1 * dt, 1.0)
-}
-
-fn observation() -> SMatrix<f64, 2, 3> {
-    SMatrix::<f64, 2, 3>::new(1.0, 0.0, 0.0, 0.5, 0.0, 2.0)
-}
-
-impl System<3, 2> for Linear {
-    type Control = f64;
-    fn propagate(&self, x: &SVector<f64, 3>, u: &f64, dt: f64) -> SVector<f64, 3> {
-        transition(dt) * x + Vector3::new(0.0, u * dt, 0.0)
-    }
-    fn observe(&self, x: &SVector<f64, 3>) -> Option<SVector<f64, 2>> {
-        Some(observation() * x)
-    }
-}
 
 /// To 1e-9 relative: the unscented transform is exact for linear maps, so the UKF is the Kalman
 /// filter and the unscented RTS smoother is the RTS smoother, up to rounding.
@@ -91,22 +73,6 @@ fn on_a_linear_model_the_unscented_smoother_is_the_rts_smoother() {
     }
     // The smoother must have changed something: the first row's estimate moved.
     assert!((smoothed[0].0 - filtered[0].0).norm() > 1e-3);
-}
-
-/// A bearing rotating at a constant rate, observed through (cos θ, sin θ).
-struct Rotating;
-
-impl System<1, 2> for Rotating {
-    type Control = f64;
-    fn propagate(&self, x: &SVector<f64, 1>, rate: &f64, dt: f64) -> SVector<f64, 1> {
-        SVector::<f64, 1>::new(x[0] + rate * dt)
-    }
-    fn observe(&self, x: &SVector<f64, 1>) -> Option<SVector<f64, 2>> {
-        Some(Vector2::new(x[0].cos(), x[0].sin()))
-    }
-    fn is_angle(&self, _: usize) -> bool {
-        true
-    }
 }
 
 /// Filters and smooths a rotating bearing started at `start`, with measurements of the truth

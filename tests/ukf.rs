@@ -1,31 +1,12 @@
 //! The generic UKF: equality with the Kalman filter on a linear-Gaussian model, the angle wrap,
 //! projections and their count, and repair of an indefinite covariance.
 
+mod common;
+
 use approx::assert_relative_eq;
+use common::systems::{Linear, Rotating, observation, transition};
 use elocate::filter::{SigmaWeights, System, Ukf};
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
-
-/// x⁺ = F x + B u (Δt enters F), z = H x: a constant-velocity target with a position sensor
-/// and a second, mixed channel.
-struct Linear;
-
-fn transition(dt: f64) -> Matrix3<f64> {
-    Matrix3::new(1.0, dt, 0.0, 0.0, 1.0, 0.0, 0.0, 0.1 * dt, 1.0)
-}
-
-fn observation() -> SMatrix<f64, 2, 3> {
-    SMatrix::<f64, 2, 3>::new(1.0, 0.0, 0.0, 0.5, 0.0, 2.0)
-}
-
-impl System<3, 2> for Linear {
-    type Control = f64;
-    fn propagate(&self, x: &SVector<f64, 3>, u: &f64, dt: f64) -> SVector<f64, 3> {
-        transition(dt) * x + Vector3::new(0.0, u * dt, 0.0)
-    }
-    fn observe(&self, x: &SVector<f64, 3>) -> Option<SVector<f64, 2>> {
-        Some(observation() * x)
-    }
-}
 
 /// To 1e-9 relative for moderate spreads. With α = 1e-3 the sigma points sit 1e-3 σ from the mean,
 /// so storing x ± γL rounds the offsets by ε|x|/|γL| ≈ 1e-13 and the weights 1/(2α²n) ≈ 1.7e5 scale
@@ -68,22 +49,6 @@ fn on_a_linear_gaussian_model_the_ukf_is_the_kalman_filter() {
             assert_relative_eq!(ukf.p, p, max_relative = tolerance, epsilon = 1e-12);
         }
         assert_eq!(ukf.projections, 0);
-    }
-}
-
-/// A bearing that rotates at a constant rate, observed through (cos θ, sin θ): θ crosses ±π.
-struct Rotating;
-
-impl System<1, 2> for Rotating {
-    type Control = f64;
-    fn propagate(&self, x: &SVector<f64, 1>, rate: &f64, dt: f64) -> SVector<f64, 1> {
-        SVector::<f64, 1>::new(x[0] + rate * dt)
-    }
-    fn observe(&self, x: &SVector<f64, 1>) -> Option<SVector<f64, 2>> {
-        Some(Vector2::new(x[0].cos(), x[0].sin()))
-    }
-    fn is_angle(&self, _: usize) -> bool {
-        true
     }
 }
 

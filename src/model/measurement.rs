@@ -130,13 +130,23 @@ impl<const M: usize> MeasurementModel<M> {
         sphere: Option<&Sphere>,
         corner: Option<&Corner>,
     ) -> SMatrix<f64, M, M> {
+        self.resistance_with_kappa(sphere, corner, self.kappa())
+    }
+
+    /// R with the sphere's multipole coefficients κ_1..κ_L given.
+    fn resistance_with_kappa(
+        &self,
+        sphere: Option<&Sphere>,
+        corner: Option<&Corner>,
+        kappa: &[f64],
+    ) -> SMatrix<f64, M, M> {
         let mut r = self.free_space;
         if let Some(sphere) = sphere {
             r += sphere_resistance_with_kappa(
                 &self.probe,
                 self.medium_conductivity,
                 sphere,
-                self.kappa(),
+                kappa,
                 (&self.bonnet.0, &self.bonnet.1),
             );
         }
@@ -159,18 +169,7 @@ impl<const M: usize> MeasurementModel<M> {
             let l = (l + 1) as f64;
             *k = -3.0 * l * chi / (2.0 * l + 1.0 + (l - 1.0) * chi);
         }
-        let mut r = self.free_space
-            + sphere_resistance_with_kappa(
-                &self.probe,
-                self.medium_conductivity,
-                sphere,
-                &kappa[..self.order],
-                (&self.bonnet.0, &self.bonnet.1),
-            );
-        if let Some(corner) = corner {
-            r += wall_resistance(&self.probe, self.medium_conductivity, corner);
-        }
-        r
+        self.resistance_with_kappa(Some(sphere), corner, &kappa[..self.order])
     }
 
     /// The receivers' currents for a sphere of contrast χ (see

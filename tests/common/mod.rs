@@ -2,6 +2,8 @@
 //! dispatcher that evaluates the measurement model for any receiver count.
 #![allow(dead_code)]
 
+pub mod systems;
+
 use elocate::model::{Corner, Electrode, MeasurementModel, ObjectConductivity, Probe, Sphere};
 use std::path::PathBuf;
 
