@@ -271,3 +271,49 @@ fn the_default_output_folder_is_out_slash_stem() {
         assert!(dir.path().join("out/sphere").join(file).exists(), "{file}");
     }
 }
+
+#[test]
+fn scenarios_whose_outputs_coincide_are_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    // Two scenarios with the same stem in different folders.
+    for folder in ["exp1", "exp2"] {
+        std::fs::create_dir_all(dir.path().join(folder)).unwrap();
+        let text = std::fs::read_to_string(repo("scenarios/sphere.toml"))
+            .unwrap()
+            .replace("../fixtures/", &format!("{}/", repo("fixtures").display()));
+        std::fs::write(dir.path().join(folder).join("scenario.toml"), text).unwrap();
+    }
+    let output = elocate()
+        .current_dir(dir.path())
+        .args([
+            "run",
+            "exp1/scenario.toml",
+            "exp2/scenario.toml",
+            "--no-recording",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("exp1/scenario.toml and exp2/scenario.toml would both write into")
+            && stderr.contains("out/scenario")
+            && stderr.contains("rename one of the files"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("out").exists());
+    // One scenario named twice.
+    let output = elocate()
+        .current_dir(dir.path())
+        .args([
+            "run",
+            "exp1/scenario.toml",
+            "exp1/scenario.toml",
+            "--no-recording",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("name each scenario once"));
+    assert!(!dir.path().join("out").exists());
+}
