@@ -14,7 +14,7 @@ use crate::experiment::Experiment;
 use crate::filter::{FilterError, Ukf};
 use crate::model::{Pose, wrap_angle};
 use crate::refine::{self, Record};
-use crate::run::filter_row;
+use crate::run::{filter_row, present};
 use crate::scene::domain::MIN_RADIUS;
 use crate::world::StaticWorld;
 use nalgebra::{DMatrix, DVector, SVector, Vector2};
@@ -142,10 +142,10 @@ pub fn mirror<const N: usize>(x: &SVector<f64, N>, offset: usize) -> SVector<f64
     m
 }
 
-/// Rows with a measurement, evenly thinned to at most `most`.
+/// Rows with any current, evenly thinned to at most `most`.
 fn scored_rows(experiment: &Experiment, most: usize) -> Vec<usize> {
     let measured: Vec<usize> = (0..experiment.rows())
-        .filter(|&k| experiment.currents(k).is_some())
+        .filter(|&k| experiment.cells(k).iter().any(|v| v.is_finite()))
         .collect();
     let stride = measured.len().div_ceil(most.max(1)).max(1);
     measured.into_iter().step_by(stride).collect()
@@ -198,8 +198,13 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 }
 
 /// Along a scored row, without the object: the whitened residual r_k, the whitened Jacobian W_k
-/// with respect to the other states, and the currents.
-type RowWithout<const M: usize> = (SVector<f64, M>, DMatrix<f64>, SVector<f64, M>);
+/// with respect to the other states, the currents, and 1/σ (zero for a missing cell).
+type RowWithout<const M: usize> = (
+    SVector<f64, M>,
+    DMatrix<f64>,
+    SVector<f64, M>,
+    SVector<f64, M>,
+);
 
 /// The whitened residual and the whitened Jacobian, with respect to the states `others`, of the
 /// record at row k for the state `x0` at the first row.
@@ -311,14 +316,16 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         return Vec::new();
     }
 
-    // The rows scored, with their measurements.
-    let rows: Vec<(usize, SVector<f64, M>)> =
+    // The rows scored, with their measurements and 1/σ (zero for a missing cell).
+    let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> =
         scored_rows(experiment, (evaluations / cells.len()).clamp(32, 4096))
             .into_iter()
             .filter_map(|k| {
-                experiment
-                    .currents(k)
-                    .map(|z| (k, SVector::<f64, M>::from_column_slice(z)))
+                present::<M>(experiment, k).map(|(z, mask)| {
+                    let weights =
+                        SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
+                    (k, z, weights)
+                })
             })
             .collect();
     let prior =
@@ -334,9 +341,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     .iter()
                     .map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
             );
-            for (k, z) in &rows {
+            for (k, z, weights) in &rows {
                 if let Some((r, j)) =
-                    residual_and_jacobian(system, &far, &poses[*k], z, inv_sd, &others)
+                    residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)
                 {
                     let r = DVector::from_column_slice(r.as_slice());
                     a += j.transpose() * &j;
@@ -357,10 +364,10 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     // Along the scored rows: the whitened residual without an object and its Jacobian W_k.
     let without: Vec<Option<RowWithout<M>>> = rows
         .iter()
-        .map(|(k, z)| {
-            let (r, j) = residual_and_jacobian(system, &far, &poses[*k], z, inv_sd, &others)?;
+        .map(|(k, z, weights)| {
+            let (r, j) = residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)?;
             let free = system.observe(&system.transport(&far, &poses[*k]))?;
-            Some((r, j, free))
+            Some((r, j, free, *weights))
         })
         .collect();
     let a_ref = 0.1 * spread.probe_length;
@@ -378,15 +385,15 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 a[(1 + c, 1 + c)] = prior[c];
             }
             let mut rr = 0.0;
-            for ((k, _), row) in rows.iter().zip(&without) {
+            for ((k, _, _), row) in rows.iter().zip(&without) {
                 let x = system.transport(&x0, &poses[*k]);
                 // Only the object's own domain rules the cell out: walls at their first
                 // estimate may cross the path without saying anything about the cell.
                 if !system.admissible(&x) {
                     return None;
                 }
-                let (r, w, free) = row.as_ref()?;
-                let p = (system.observe(&x)? - free).component_mul(inv_sd);
+                let (r, w, free, weights) = row.as_ref()?;
+                let p = (system.observe(&x)? - free).component_mul(weights);
                 a[(0, 0)] += p.norm_squared();
                 b[0] += p.dot(r);
                 for c in 0..k_others {
@@ -444,7 +451,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     // (a few LM iterations), so that a cell a few centimetres from a close pass is not
     // misjudged; the refined worlds are ranked by their cost and kept 1 cm apart.
     let stride = rows.len().div_ceil(CELL_ROWS).max(1);
-    let scored: Vec<usize> = rows.iter().step_by(stride).map(|(k, _)| *k).collect();
+    let scored: Vec<usize> = rows.iter().step_by(stride).map(|(k, _, _)| *k).collect();
     let record = Record {
         poses,
         experiment,

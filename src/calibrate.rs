@@ -120,7 +120,7 @@ fn calibrate_with<const M: usize>(
             refuse(
                 experiment,
                 format!(
-                    "row {}: the probe is outside the scenario's walls there",
+                    "line {}: the probe is outside the scenario's walls there",
                     k + 2
                 ),
             )

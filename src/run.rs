@@ -210,6 +210,8 @@ pub struct RunOutput {
     pub refinement: Option<RefinementReport>,
     /// The Cramér–Rao bound, with `--refine`.
     pub crlb: Option<CrlbReport>,
+    /// Why `--refine` could not fit the record, if it could not.
+    pub refinement_failure: Option<String>,
     /// Total projections onto the physical domain, by the filter.
     pub projections: u64,
     /// Covariance repairs, by the filter.
@@ -558,6 +560,7 @@ where
                     origin: Origin::Mirror,
                     ..given
                 });
+                starts.truncate(size);
             }
             let evaluations = 3 * experiment.rows() * (2 * N + 1);
             starts.extend(bank::grid_starts(
@@ -568,7 +571,7 @@ where
                 &template.x,
                 &SVector::from_column_slice(&settings.initial_sd),
                 &spread(scenario),
-                size.saturating_sub(starts.len()).max(1),
+                size.saturating_sub(starts.len()),
                 evaluations,
             ));
             if starts.is_empty() {
@@ -634,7 +637,7 @@ where
         });
     }
 
-    let (mut refinement, mut crlb) = (None, None);
+    let (mut refinement, mut crlb, mut refinement_failure) = (None, None, None);
     if options.refine {
         let seed = if options.smooth {
             steps[0].x
@@ -649,51 +652,23 @@ where
             inv_sd,
             rows: None,
         };
-        let numerical = |e: refine::RefineError| Error::Numerical {
-            row: 1,
-            time: experiment.t[0],
-            message: format!("refinement: {e}"),
-        };
-        let fit = refine::fit(system, &record, &seed).map_err(numerical)?;
-        let records = (0..experiment.rows())
-            .map(|k| {
-                let x = system.transport(&fit.x0, &poses[k]);
-                let p = refine::covariance_at(system, &fit.x0, &fit.covariance, &poses[k]);
-                let fallback = tables[0].records[k].predicted;
-                let (h, nis) = residual(system, experiment, &inv_sd, k, &x, &fallback);
-                record_of(system, experiment, k, &x, &p, &h, nis)
-            })
-            .collect();
-        tables.push(EstimateTable {
-            estimator: Estimator::Refinement,
-            records,
-        });
-        let truth0 = experiment
-            .truth(0)
-            .map(SVector::<f64, N>::from_column_slice);
-        let (at, x0) = match truth0 {
-            Some(t) => ("truth", t),
-            None => ("estimate", fit.x0),
-        };
-        let bound = refine::cramer_rao(system, &record, &x0).map_err(numerical)?;
-        crlb = Some(CrlbReport {
-            position: bound.position,
-            states: bound.states,
-            at,
-        });
-        refinement = Some(RefinementReport {
-            initial: fit.x0.iter().copied().collect(),
-            initial_sd: fit
-                .covariance
-                .diagonal()
-                .iter()
-                .map(|v| v.max(0.0).sqrt())
-                .collect(),
-            covariance: fit.covariance.transpose().iter().copied().collect(),
-            iterations: fit.iterations,
-            converged: fit.converged,
-            cost: fit.cost,
-        });
+        // A record that cannot be fitted (a state it does not determine, a seed that cannot be
+        // brought into the domain) loses the refinement only: the filter's outputs stay.
+        match refine_world(
+            system,
+            experiment,
+            &poses,
+            &record,
+            &seed,
+            &tables[0].records,
+        ) {
+            Ok((table, report, bound)) => {
+                tables.push(table);
+                refinement = Some(report);
+                crlb = Some(bound);
+            }
+            Err(e) => refinement_failure = Some(format!("refinement: {e}")),
+        }
     }
     tables.extend(hypothesis_tables);
 
@@ -708,6 +683,7 @@ where
         projections: pass.projections,
         repairs: pass.repairs,
         missing: MissingCounts::of(experiment),
+        refinement_failure,
         contrast_correlation: system.contrast_index().map(|c| {
             let a = system.object_offset() + 2;
             let p = &pass.last_p;
@@ -718,6 +694,64 @@ where
         medium_conductivity: scenario.medium_conductivity,
         electrodes: scenario.electrodes.clone(),
     })
+}
+
+/// The static-world fit seeded by `seed`, its table (the world in every row's sensor frame, σ
+/// from the fit's covariance), its report, and the Cramér–Rao bound (at the truth when the CSV
+/// has it, otherwise at the fit).
+#[allow(clippy::type_complexity)]
+fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    experiment: &Experiment,
+    poses: &[crate::model::Pose],
+    record: &Record<'_, M>,
+    seed: &SVector<f64, N>,
+    filtered: &[StepRecord],
+) -> Result<(EstimateTable, RefinementReport, CrlbReport), refine::RefineError> {
+    let fit = refine::fit(system, record, seed)?;
+    let records = (0..experiment.rows())
+        .map(|k| {
+            let x = system.transport(&fit.x0, &poses[k]);
+            let p = refine::covariance_at(system, &fit.x0, &fit.covariance, &poses[k]);
+            let (h, nis) = residual(
+                system,
+                experiment,
+                &record.inv_sd,
+                k,
+                &x,
+                &filtered[k].predicted,
+            );
+            record_of(system, experiment, k, &x, &p, &h, nis)
+        })
+        .collect();
+    let (at, x0) = match experiment.truth(0) {
+        Some(t) => ("truth", SVector::<f64, N>::from_column_slice(t)),
+        None => ("estimate", fit.x0),
+    };
+    let bound = refine::cramer_rao(system, record, &x0)?;
+    let report = RefinementReport {
+        initial: fit.x0.iter().copied().collect(),
+        initial_sd: fit
+            .covariance
+            .diagonal()
+            .iter()
+            .map(|v| v.max(0.0).sqrt())
+            .collect(),
+        covariance: fit.covariance.transpose().iter().copied().collect(),
+        iterations: fit.iterations,
+        converged: fit.converged,
+        cost: fit.cost,
+    };
+    let table = EstimateTable {
+        estimator: Estimator::Refinement,
+        records,
+    };
+    let crlb = CrlbReport {
+        position: bound.position,
+        states: bound.states,
+        at,
+    };
+    Ok((table, report, crlb))
 }
 
 fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(

@@ -176,3 +176,25 @@ fn with_a_negative_centre_weight_the_mean_keeps_its_sigma_points_inside() {
         .unwrap();
     assert_eq!(plain.x[0], 1.0);
 }
+
+#[test]
+fn a_variance_negative_by_rounding_is_repaired_at_its_own_scale() {
+    // var a ≈ 1e-8 m² rounded to −1e-20 beside var θ ≈ 1e-2: a rounding error, repaired; the
+    // other variances keep their values to 1e-9.
+    let p0 = Matrix3::from_diagonal(&Vector3::new(1e-2, -1e-20, 1e-8));
+    let mut ukf = Ukf::<3, 2>::new(
+        Vector3::zeros(),
+        p0,
+        SigmaWeights::new(3, 1.0, 2.0, 0.0),
+        Matrix2::identity() * 0.01,
+    );
+    ukf.predict(&Linear, &0.0, 0.0, &Vector3::zeros()).unwrap();
+    assert_eq!(ukf.repairs, 1);
+    assert!(
+        ukf.p[(1, 1)] > 0.0 && ukf.p[(1, 1)] < 1e-12,
+        "{}",
+        ukf.p[(1, 1)]
+    );
+    assert!((ukf.p[(0, 0)] / 1e-2 - 1.0).abs() < 1e-9);
+    assert!((ukf.p[(2, 2)] / 1e-8 - 1.0).abs() < 1e-9);
+}

@@ -145,10 +145,11 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         }
     }
 
-    /// The lower Cholesky factor of P. A P that is not positive definite is symmetrised and given
-    /// growing diagonal jitter, each entry scaled by its own variance (10⁻¹² to 10⁻¹ of P_ii), so
-    /// that states of mixed units (var a ≈ 10⁻⁸ m² beside var θ ≈ 10⁻² rad²) are each repaired at
-    /// their own scale; the repaired P replaces it.
+    /// The lower Cholesky factor of P. A P that is not positive definite is symmetrised, its
+    /// variances negative by rounding set to zero, and given growing diagonal jitter, each entry scaled by its
+    /// own variance (10⁻¹² to 10⁻¹ of |P_ii|, at least 10⁻⁶ of the mean variance), so that states
+    /// of mixed units (var a ≈ 10⁻⁸ m² beside var θ ≈ 10⁻² rad²) are each repaired at their own
+    /// scale; the repaired P replaces it.
     fn factor(&mut self, which: &'static str) -> Result<SMatrix<f64, N, N>, FilterError> {
         if !all_finite(&self.p) {
             return Err(FilterError::CovarianceNotFinite(which));
@@ -159,10 +160,17 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         let mut symmetric = self.p;
         symmetrize(&mut symmetric);
         let mean_scale = (symmetric.trace() / N as f64).abs().max(f64::MIN_POSITIVE);
-        let scales = SVector::<f64, N>::from_fn(|i, _| {
-            let v = symmetric[(i, i)].abs();
-            if v > 0.0 { v } else { mean_scale }
-        });
+        // Each diagonal entry's own scale, floored at 10⁻⁶ of the mean so that a variance
+        // rounded to zero or below still gets jitter. A variance negative by rounding (no more
+        // than 10⁻⁶ of the mean) starts from zero; a larger negative one is no rounding error
+        // and is left to fail.
+        let floor = 1e-6 * mean_scale;
+        let scales = SVector::<f64, N>::from_fn(|i, _| symmetric[(i, i)].abs().max(floor));
+        for i in 0..N {
+            if symmetric[(i, i)] < 0.0 && -symmetric[(i, i)] <= floor {
+                symmetric[(i, i)] = 0.0;
+            }
+        }
         let mut jitter = 1e-12;
         for _ in 0..12 {
             let mut trial = symmetric;
@@ -357,6 +365,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         }
         self.x = x;
         self.p = p;
+        self.factor("posterior")?;
         self.keep_sigma_points_inside(system);
         // log det S over the present channels = 2 Σ log L_ii (the identity block adds nothing).
         let log_det: f64 = cholesky.l().diagonal().iter().map(|v| 2.0 * v.ln()).sum();
@@ -408,8 +417,8 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         let cross = sigma.offsets * (dp - dm).transpose() * w.wi;
         self.x = x_pred;
         self.p = p_pred;
-        self.keep_sigma_points_inside(system);
         self.factor("predicted")?;
+        self.keep_sigma_points_inside(system);
         Ok(Prediction {
             x: self.x,
             p: self.p,

@@ -193,6 +193,7 @@ fn current_figure(output: &RunOutput) -> Result<String, Error> {
                     records
                         .iter()
                         .filter_map(|r| r.measured.map(|z| (r.t, z[k])))
+                        .filter(|(_, v)| v.is_finite())
                         .collect::<Vec<_>>(),
                 ),
                 (

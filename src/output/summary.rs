@@ -402,6 +402,11 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
             }
         }
     }
+    if let Some(failure) = &output.refinement_failure {
+        warnings.push(format!(
+            "{failure}; the filter's outputs are written without it"
+        ));
+    }
     if !warnings.is_empty() {
         object.insert("warnings".into(), json!(warnings));
     }
@@ -415,12 +420,17 @@ pub fn ambiguity_reason(output: &RunOutput) -> Option<String> {
     search.ambiguous.then(|| {
         let other = &search.hypotheses[index];
         format!(
-            "ambiguous: hypothesis {} (from the {} start) lies {:.1} mm from the best and only {:.2} nats behind (a likelihood ratio of {:.1}, below 20): the record cannot tell them apart{}",
+            "ambiguous: hypothesis {} (from the {} start) lies {:.1} mm from the best and within {:.2} nats of it (a likelihood ratio of {:.1}, below 20): the record cannot tell them apart{}{}",
             index + 1,
             other.origin.name(),
             distance * 1e3,
-            deficit,
-            deficit.exp(),
+            deficit.abs(),
+            deficit.abs().exp(),
+            if deficit < 0.0 {
+                "; the first estimate decided which comes first"
+            } else {
+                ""
+            },
             if other.origin == crate::bank::Origin::Mirror {
                 "; a mirror image about the probe's axis, which a symmetric probe cannot resolve (lateral electrodes or walls would)"
             } else {

@@ -380,7 +380,9 @@ impl Validator<'_> {
             self.physical_state(scene, &electrodes, state, domain)
                 .map_err(|rule| self.err(table.span(), format!("{what}: {rule}")))
         };
-        if object_initial && let Some(table) = &f.initial {
+        // Without an object initial the placeholder (1 m ahead, a = 1 cm) stands in: the walls
+        // and chi are checked all the same.
+        if let Some(table) = &f.initial {
             check_state(table, &initial, "filter.initial", true)?;
         }
 
