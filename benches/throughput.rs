@@ -165,11 +165,12 @@ fn bank_against_single_filter(c: &mut Criterion) {
     group.finish();
 }
 
-/// The static-world refinement of the 2,501-row corner fixture, seeded by the filter's last
-/// estimate taken back to the first row (the budget is 50 ms).
+/// The static-world refinement of the 2,501-row corner fixture, seeded as `run --refine` seeds
+/// it: the (bank's) filter's last estimate taken back to the first row (the budget is
+/// 50 ms).
 fn refinement(c: &mut Criterion) {
     use elocate::world::StaticWorld;
-    let s = scenario("corner.toml", &["filter.search=off"]);
+    let s = scenario("corner.toml", &[]);
     let experiment = elocate::pipeline::load_experiment(&s, None).expect("fixture");
     let output =
         elocate::run::run(&s, &experiment, elocate::run::RunOptions::default()).expect("run");

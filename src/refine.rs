@@ -13,6 +13,7 @@ use crate::experiment::Experiment;
 use crate::model::{Pose, wrap_angle};
 use crate::world::StaticWorld;
 use nalgebra::{Matrix2, SMatrix, SVector};
+use rayon::prelude::*;
 
 /// Most LM iterations (accepted or rejected steps).
 pub const MAX_ITERATIONS: usize = 200;
@@ -128,45 +129,77 @@ fn jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 }
 
 /// Σ |r_k|² at x0; `Err(row)` if the world leaves the domain at that row.
-fn cost<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+/// A measured row of a fit: its index, z (zeros in missing cells) and 1/σ (zeros there): 56
+/// bytes a row for three receivers, all a fit keeps per row beside its pose (24 bytes).
+type Row<const M: usize> = (usize, SVector<f64, M>, SVector<f64, M>);
+
+/// Rows per chunk of the parallel sums; the chunks' partial sums are added in order, so a fit
+/// gives the same numbers whatever the number of threads.
+const CHUNK: usize = 256;
+
+fn cost<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
+    rows: &[Row<M>],
     x0: &SVector<f64, N>,
 ) -> Result<f64, usize> {
-    let mut total = 0.0;
-    for (k, z, weights) in record.measured() {
-        let zc = predicted(system, x0, &record.poses[k]).ok_or(k)?;
-        total += (z - zc).component_mul(&weights).norm_squared();
-    }
-    Ok(total)
+    let partial: Vec<Result<f64, usize>> = rows
+        .par_chunks(CHUNK)
+        .map(|chunk| {
+            let mut total = 0.0;
+            for (k, z, weights) in chunk {
+                let zc = predicted(system, x0, &record.poses[*k]).ok_or(*k)?;
+                total += (z - zc).component_mul(weights).norm_squared();
+            }
+            Ok(total)
+        })
+        .collect();
+    partial.into_iter().sum()
 }
 
 /// The normal equations at x0: A = Σ JᵀJ (the Fisher information), g = Σ Jᵀr and Σ |r|².
 #[allow(clippy::type_complexity)]
-fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
+    rows: &[Row<M>],
     x0: &SVector<f64, N>,
 ) -> Result<(SMatrix<f64, N, N>, SVector<f64, N>, f64, usize), usize> {
-    let mut a = SMatrix::<f64, N, N>::zeros();
-    let mut g = SVector::<f64, N>::zeros();
-    let mut total = 0.0;
-    let mut rows = 0;
-    for (k, z, weights) in record.measured() {
-        let pose = &record.poses[k];
-        let zc = predicted(system, x0, pose).ok_or(k)?;
-        let r = (z - zc).component_mul(&weights);
-        let j = jacobian(system, x0, pose, &weights).ok_or(k)?;
-        a += j.transpose() * j;
-        g += j.transpose() * r;
-        total += r.norm_squared();
-        rows += 1;
+    type Sums<const N: usize> = (SMatrix<f64, N, N>, SVector<f64, N>, f64);
+    let partial: Vec<Result<Sums<N>, usize>> = rows
+        .par_chunks(CHUNK)
+        .map(|chunk| {
+            let mut a = SMatrix::<f64, N, N>::zeros();
+            let mut g = SVector::<f64, N>::zeros();
+            let mut total = 0.0;
+            for (k, z, weights) in chunk {
+                let pose = &record.poses[*k];
+                let zc = predicted(system, x0, pose).ok_or(*k)?;
+                let r = (z - zc).component_mul(weights);
+                let j = jacobian(system, x0, pose, weights).ok_or(*k)?;
+                a += j.transpose() * j;
+                g += j.transpose() * r;
+                total += r.norm_squared();
+            }
+            Ok((a, g, total))
+        })
+        .collect();
+    let mut sums = (
+        SMatrix::<f64, N, N>::zeros(),
+        SVector::<f64, N>::zeros(),
+        0.0,
+    );
+    for part in partial {
+        let (a, g, total) = part?;
+        sums.0 += a;
+        sums.1 += g;
+        sums.2 += total;
     }
-    Ok((a, g, total, rows))
+    Ok((sums.0, sums.1, sums.2, rows.len()))
 }
 
 /// The Fisher information Σ J_kᵀ R⁻¹ J_k of the world x0 over the record's measured rows.
-pub fn fisher_information<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+pub fn fisher_information<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
     x0: &SVector<f64, N>,
@@ -212,7 +245,7 @@ fn inverse<const N: usize>(a: &SMatrix<f64, N, N>) -> Result<SMatrix<f64, N, N>,
 /// has its radius shrunk (by 0.8, up to 12 times) until it clears every row. A trial step that takes the world outside the physical
 /// domain at any row is rejected like one that raises the cost. Stops when a step moves no
 /// parameter by more than 10⁻¹⁰ of its scale (max(|x_i|, 1 mm), or 1 rad).
-pub fn fit<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+pub fn fit<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
     seed: &SVector<f64, N>,
@@ -221,19 +254,20 @@ pub fn fit<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 }
 
 /// [`fit`] with at most `max_iterations` LM iterations.
-pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
     seed: &SVector<f64, N>,
     max_iterations: usize,
 ) -> Result<Fit<N>, RefineError> {
+    let measured: Vec<Row<M>> = record.measured().collect();
     let mut x = *seed;
     // A seed whose object touches the probe at some row (a filter's estimate a little too
     // large, or too close, for a near pass) is shrunk until it clears every row.
     let radius = system.object_offset() + 2;
     let mut shrink = 0;
     let (mut a, mut g, mut current, rows) = loop {
-        match normal_equations(system, record, &x) {
+        match normal_equations(system, record, &measured, &x) {
             Ok(equations) => break equations,
             Err(row) if shrink >= 12 => return Err(RefineError::SeedOutsideDomain(row)),
             Err(_) => {
@@ -278,13 +312,13 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             };
             delta[i].abs() <= 1e-10 * scale
         });
-        let trial_cost = cost(system, record, &trial).ok();
+        let trial_cost = cost(system, record, &measured, &trial).ok();
         match trial_cost {
             Some(c) if c <= current && predicted_reduction > 0.0 => {
                 let rho = (current - c) / predicted_reduction;
                 x = trial;
-                (a, g, current, _) =
-                    normal_equations(system, record, &x).map_err(RefineError::SeedOutsideDomain)?;
+                (a, g, current, _) = normal_equations(system, record, &measured, &x)
+                    .map_err(RefineError::SeedOutsideDomain)?;
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
                 if small {
@@ -377,7 +411,7 @@ pub struct CramerRao {
 }
 
 /// The bound at the world x0 (the truth, where it is known).
-pub fn cramer_rao<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+pub fn cramer_rao<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
     x0: &SVector<f64, N>,

@@ -700,7 +700,7 @@ where
 /// from the fit's covariance), its report, and the Cramér–Rao bound (at the truth when the CSV
 /// has it, otherwise at the fit).
 #[allow(clippy::type_complexity)]
-fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     experiment: &Experiment,
     poses: &[crate::model::Pose],
