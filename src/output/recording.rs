@@ -472,9 +472,11 @@ fn log_scene(
         let style = Style {
             color: other_color(table.estimator),
             line: 0.001,
+            // The refined circle sits on the estimate and the truth: a label there would only
+            // cover theirs.
             label: match table.estimator {
                 Estimator::Hypothesis(_) => Some("other hypothesis"),
-                _ => Some("refined"),
+                _ => None,
             },
         };
         let circles = rows
