@@ -419,6 +419,11 @@ pub fn ambiguity_reason(output: &RunOutput) -> Option<String> {
     let (index, distance, deficit) = search.runner_up?;
     search.ambiguous.then(|| {
         let other = &search.hypotheses[index];
+        // A mirror image about the probe's axis: the same distance, the opposite bearing.
+        let o = output.scene.sphere_offset();
+        let best = &search.hypotheses[0].final_state;
+        let mirrored = (best[o] - other.final_state[o]).abs() < 1e-2
+            && crate::model::wrap_angle(best[o + 1] + other.final_state[o + 1]).abs() < 0.05;
         format!(
             "ambiguous: hypothesis {} (from the {} start) lies {:.1} mm from the best and within {:.2} nats of it (a likelihood ratio of {:.1}, below 20): the record cannot tell them apart{}{}",
             index + 1,
@@ -431,7 +436,7 @@ pub fn ambiguity_reason(output: &RunOutput) -> Option<String> {
             } else {
                 ""
             },
-            if other.origin == crate::bank::Origin::Mirror {
+            if mirrored {
                 "; a mirror image about the probe's axis, which a symmetric probe cannot resolve (lateral electrodes or walls would)"
             } else {
                 ""
