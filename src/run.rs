@@ -49,6 +49,8 @@ pub struct StepRecord {
     pub truth: Option<[f64; MAX_STATES]>,
     /// Projections made while processing this row (its update and the following prediction).
     pub projections: u32,
+    /// Receivers with a current at this row: the degrees of freedom of its NIS.
+    pub present: u8,
 }
 
 /// Which estimator made a table.
@@ -410,6 +412,7 @@ fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             s
         }),
         projections: 0,
+        present: experiment.cells(k).iter().filter(|v| v.is_finite()).count() as u8,
     };
     fill::<N>(
         &mut record.sd,

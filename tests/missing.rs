@@ -147,3 +147,30 @@ fn blanked_cells_are_counted_apart_and_their_rows_still_update() {
     let error = summary["position_error_final"].as_f64().unwrap();
     assert!(error < 2e-3, "{error}");
 }
+
+/// A row with two of three receivers has a NIS of χ²(2): 0.1 lies inside χ²(2)'s 95 % interval
+/// (0.05–7.4) but below χ²(3)'s (0.22–9.3), so it must not count as outside.
+#[test]
+fn a_partial_row_is_judged_by_the_receivers_it_had() {
+    use elocate::output::summary::Consistency;
+    use elocate::run::StepRecord;
+    let record = |present: u8, nis: f64| StepRecord {
+        t: 0.0,
+        v: 0.0,
+        omega: 0.0,
+        state: [0.0; 8],
+        sd: [0.0; 8],
+        center_covariance: [0.0; 3],
+        predicted: [0.0; 8],
+        measured: None,
+        nis: Some(nis),
+        nees: None,
+        truth: None,
+        projections: 0,
+        present,
+    };
+    let partial: Vec<StepRecord> = (0..10).map(|_| record(2, 0.1)).collect();
+    assert_eq!(Consistency::of(&partial, 3, 3).nis_outside95, 0.0);
+    let whole: Vec<StepRecord> = (0..10).map(|_| record(3, 0.1)).collect();
+    assert_eq!(Consistency::of(&whole, 3, 3).nis_outside95, 1.0);
+}

@@ -54,39 +54,43 @@ pub struct Consistency {
 }
 
 impl Consistency {
-    /// The figures of `records` for m receivers and n states.
+    /// The figures of `records` for m receivers and n states. A row's NIS is judged against
+    /// χ² with as many degrees of freedom as it had receivers present (m for a whole row).
     pub fn of(records: &[StepRecord], m: usize, n: usize) -> Self {
-        let (nis_lo, nis_hi) = chi_square_95(m);
+        let nis_bounds: Vec<(f64, f64)> = (0..=m).map(|dof| chi_square_95(dof.max(1))).collect();
         let (nees_lo, nees_hi) = chi_square_95(n);
-        let stats = |values: Vec<f64>, lo: f64, hi: f64| {
+        // (value, lower, upper) triples → (mean, fraction outside).
+        let stats = |values: Vec<(f64, f64, f64)>| {
             if values.is_empty() {
                 return None;
             }
             let count = values.len() as f64;
-            let outside = values.iter().filter(|v| **v < lo || **v > hi).count() as f64;
-            Some((values.iter().sum::<f64>() / count, outside / count))
+            let outside = values.iter().filter(|(v, lo, hi)| v < lo || v > hi).count() as f64;
+            Some((
+                values.iter().map(|v| v.0).sum::<f64>() / count,
+                outside / count,
+            ))
         };
-        let nis = stats(
-            records.iter().filter_map(|r| r.nis).collect(),
-            nis_lo,
-            nis_hi,
-        );
-        let nees = stats(
-            records.iter().filter_map(|r| r.nees).collect(),
-            nees_lo,
-            nees_hi,
-        );
+        let nis_of = |rows: &[StepRecord]| {
+            stats(
+                rows.iter()
+                    .filter_map(|r| {
+                        let (lo, hi) = nis_bounds[(r.present as usize).min(m)];
+                        r.nis.map(|v| (v, lo, hi))
+                    })
+                    .collect(),
+            )
+        };
+        let nees_of = |rows: &[StepRecord]| {
+            stats(
+                rows.iter()
+                    .filter_map(|r| r.nees.map(|v| (v, nees_lo, nees_hi)))
+                    .collect(),
+            )
+        };
         let settled = &records[records.len() / 2..];
-        let settled_nis = stats(
-            settled.iter().filter_map(|r| r.nis).collect(),
-            nis_lo,
-            nis_hi,
-        );
-        let settled_nees = stats(
-            settled.iter().filter_map(|r| r.nees).collect(),
-            nees_lo,
-            nees_hi,
-        );
+        let (nis, nees) = (nis_of(records), nees_of(records));
+        let (settled_nis, settled_nees) = (nis_of(settled), nees_of(settled));
         Self {
             nis_mean: nis.map_or(0.0, |v| v.0),
             nis_outside95: nis.map_or(0.0, |v| v.1),
