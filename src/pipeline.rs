@@ -212,6 +212,7 @@ pub fn write_outputs(
     let files = std::thread::scope(|scope| -> Result<_, Error> {
         let texts = scope.spawn(|| text_outputs(output, out_dir, request));
         if let Some(stream) = stream {
+            recording::log_provenance(&stream, &provenance.to_markdown())?;
             recording::finish_recording(stream, output)?;
         }
         texts

@@ -142,3 +142,24 @@ fn the_recording_file_is_written() {
     assert!(bytes.len() > 100_000, "{} bytes", bytes.len());
     assert_eq!(&bytes[..4], b"RRF2", "rrd magic");
 }
+
+#[test]
+fn the_recording_says_where_it_came_from() {
+    let (rec, storage) = rerun::RecordingStreamBuilder::new("elocate")
+        .memory()
+        .unwrap();
+    elocate::output::recording::log_provenance(&rec, "# Provenance\n\n- elocate 0.1.0").unwrap();
+    rec.flush_blocking().unwrap();
+    let statics: Vec<String> = storage
+        .take()
+        .into_iter()
+        .filter_map(|message| match message {
+            LogMsg::ArrowMsg(_, arrow) => {
+                let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+                chunk.is_static().then(|| chunk.entity_path().to_string())
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(statics.iter().any(|p| p == "/provenance"), "{statics:?}");
+}

@@ -124,6 +124,16 @@ pub fn finish_recording(rec: RecordingStream, output: &RunOutput) -> Result<(), 
     Ok(())
 }
 
+/// Logs where the run came from (`Provenance::to_markdown`) as a static text document at
+/// `provenance`, so that a recording opened a year later says what made it.
+pub fn log_provenance(rec: &RecordingStream, markdown: &str) -> Result<(), Error> {
+    rec.log_static(
+        "provenance",
+        &rerun::TextDocument::from_markdown(markdown.to_string()),
+    )
+    .map_err(failed)
+}
+
 /// Writes the recording of `output` to `path` (the whole file is written before returning).
 pub fn write_recording(output: &RunOutput, path: &Path) -> Result<(), Error> {
     finish_recording(open_recording(path, output.scene)?, output)
