@@ -120,10 +120,7 @@ fn run(args: RunArgs) -> Result<i32, Error> {
             data: args.data.clone(),
             out: args.out.as_ref().map(|out| {
                 if several {
-                    let stem = scenario
-                        .file_stem()
-                        .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned());
-                    out.join(stem)
+                    out.join(elocate::scenario::stem_of(scenario))
                 } else {
                     out.clone()
                 }
@@ -161,13 +158,10 @@ fn run(args: RunArgs) -> Result<i32, Error> {
 
 /// The output folder of a request as an absolute, lexically normalised path.
 fn output_folder(request: &RunRequest) -> std::path::PathBuf {
-    let folder = request.out.clone().unwrap_or_else(|| {
-        let stem = request
-            .scenario
-            .file_stem()
-            .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned());
-        std::path::Path::new("out").join(stem)
-    });
+    let folder = request
+        .out
+        .clone()
+        .unwrap_or_else(|| elocate::pipeline::default_out_dir(&request.scenario));
     let absolute = std::env::current_dir().map_or(folder.clone(), |cwd| cwd.join(&folder));
     let mut normal = std::path::PathBuf::new();
     for part in absolute.components() {

@@ -4,7 +4,7 @@
 
 use crate::error::{Error, InputError, Location};
 use crate::experiment::{Experiment, read_experiment};
-use crate::output::summary::run_summary;
+use crate::output::summary::{RunSummary, run_summary};
 use crate::output::{StagedFiles, Summary, estimates_csv, plots, recording};
 use crate::provenance::Provenance;
 use crate::run::{Estimator, RunOptions, RunOutput, run};
@@ -64,6 +64,11 @@ pub struct RunReport {
     pub provenance: Provenance,
 }
 
+/// The default output folder of a scenario file: `out/<stem>/`.
+pub fn default_out_dir(scenario: &Path) -> PathBuf {
+    Path::new("out").join(crate::scenario::stem_of(scenario))
+}
+
 /// The CSV a scenario runs on: `--data`, else its `data` key.
 pub fn data_path(scenario: &Scenario, data: Option<&Path>) -> Result<PathBuf, InputError> {
     data.map(Path::to_path_buf)
@@ -93,13 +98,13 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let out_dir = request
         .out
         .clone()
-        .unwrap_or_else(|| Path::new("out").join(scenario.stem()));
+        .unwrap_or_else(|| default_out_dir(&scenario.path));
     let mut staged = StagedFiles::new();
     let recording_file = match request.recording {
         true => Some(staged.temporary_for(&out_dir.join("recording.rrd"))?),
         false => None,
     };
-    let (experiment, output, ((summary, warnings), provenance)) =
+    let (experiment, output, (summaries, provenance)) =
         std::thread::scope(|scope| -> Result<_, Error> {
             let opening = recording_file
                 .as_deref()
@@ -133,7 +138,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
                     "the hashing thread failed",
                 ))
             })?;
-            let summary = write_outputs(
+            let summaries = write_outputs(
                 &output,
                 &out_dir,
                 request,
@@ -142,23 +147,19 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
                 started,
                 &provenance,
             )?;
-            Ok((experiment, output, (summary, provenance)))
+            Ok((experiment, output, (summaries, provenance)))
         })?;
     staged.commit()?;
     Ok(RunReport {
         scenario,
         out_dir,
-        smoothed_summary: output
-            .table(Estimator::Smoother)
-            .map(|t| Summary::of(&output, &t.records, summary.runtime_s)),
-        refined_summary: output
-            .table(Estimator::Refinement)
-            .map(|t| Summary::of(&output, &t.records, summary.runtime_s)),
+        smoothed_summary: summaries.of(Estimator::Smoother).cloned(),
+        refined_summary: summaries.of(Estimator::Refinement).cloned(),
         crlb_position: output.crlb.as_ref().map(|c| c.position),
-        warnings,
+        warnings: summaries.warnings.clone(),
         ambiguous: output.search.as_ref().is_some_and(|s| s.ambiguous),
         hypotheses: output.search.as_ref().map_or(0, |s| s.hypotheses.len()),
-        summary,
+        summary: summaries.filter,
         ignored_columns: experiment.ignored.clone(),
         repairs: output.repairs,
         missing: output.missing,
@@ -198,8 +199,7 @@ fn text_outputs(
 
 /// Writes every output of a run into `out_dir` as staged files (committed by the caller): the
 /// recording into `stream` (if any) on this thread, the text outputs on another, then
-/// `summary.json` with the run time so far and the run's `provenance`. Returns the filter's
-/// summary and the warnings.
+/// `summary.json` with the run time so far and the run's `provenance`. Returns the summaries.
 pub fn write_outputs(
     output: &RunOutput,
     out_dir: &Path,
@@ -208,7 +208,7 @@ pub fn write_outputs(
     staged: &mut StagedFiles,
     started: Instant,
     provenance: &Provenance,
-) -> Result<(Summary, Vec<String>), Error> {
+) -> Result<RunSummary, Error> {
     let files = std::thread::scope(|scope| -> Result<_, Error> {
         let texts = scope.spawn(|| text_outputs(output, out_dir, request));
         if let Some(stream) = stream {
@@ -222,14 +222,12 @@ pub fn write_outputs(
     for (path, text) in files {
         staged.write(&path, text.as_bytes())?;
     }
-    let runtime = started.elapsed().as_secs_f64();
-    let summary = Summary::of(output, &output.filter().records, runtime);
-    let (mut json, warnings) = run_summary(output, runtime);
-    if let Some(object) = json.as_object_mut() {
+    let mut summary = run_summary(output, started.elapsed().as_secs_f64());
+    if let Some(object) = summary.json.as_object_mut() {
         object.insert("provenance".into(), provenance.to_json());
     }
-    let text = serde_json::to_string_pretty(&json)
+    let text = serde_json::to_string_pretty(&summary.json)
         .map_err(|e| Error::Output(format!("summary.json: {e}")))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;
-    Ok((summary, warnings))
+    Ok(summary)
 }

@@ -290,17 +290,47 @@ impl Summary {
     }
 }
 
+/// A run's summaries: the JSON of `summary.json`, its warnings, the filter's summary and that of
+/// every other full-rate estimate table, computed once for every reader.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// The object of `summary.json`.
+    pub json: Value,
+    /// Consistency, ambiguity and refinement warnings, as printed on stderr.
+    pub warnings: Vec<String>,
+    /// The filter's summary (the top level of `summary.json`).
+    pub filter: Summary,
+    /// The other full-rate tables' summaries, by estimator.
+    pub others: Vec<(Estimator, Summary)>,
+}
+
+impl RunSummary {
+    /// The summary of another estimator's table, if it ran.
+    pub fn of(&self, estimator: Estimator) -> Option<&Summary> {
+        self.others
+            .iter()
+            .find(|(e, _)| *e == estimator)
+            .map(|(_, s)| s)
+    }
+}
+
 /// The whole `summary.json` of a run: the filter's summary at the top level, a block per other
 /// full-rate estimator (`smoothed`, `refined`), the refinement's fit, the Cramér–Rao bound, the
-/// bank's hypotheses and verdict, and every warning. Returns it with the warnings.
-pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
+/// bank's hypotheses and verdict, and every warning.
+pub fn run_summary(output: &RunOutput, runtime_s: f64) -> RunSummary {
     let n = output.states();
     let m = output.receivers;
     let filter = Summary::of(output, &output.filter().records, runtime_s);
     let mut warnings = filter.consistency.warnings(Estimator::Filter, m, n);
     let mut json = filter.to_json();
+    let mut others = Vec::new();
     let Some(object) = json.as_object_mut() else {
-        return (json, warnings);
+        return RunSummary {
+            json,
+            warnings,
+            filter,
+            others,
+        };
     };
     let states = |values: &[f64]| filter.table(values);
     for table in output.tables.iter().skip(1).filter(|t| t.estimator.dense()) {
@@ -333,6 +363,7 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
             );
         }
         object.insert(table.estimator.label(), block);
+        others.push((table.estimator, summary));
     }
     if let Some(chi_index) = output.state_names.iter().position(|n| *n == "chi") {
         let chi = filter.final_state[chi_index];
@@ -414,7 +445,12 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> (Value, Vec<String>) {
     if !warnings.is_empty() {
         object.insert("warnings".into(), json!(warnings));
     }
-    (json, warnings)
+    RunSummary {
+        json,
+        warnings,
+        filter,
+        others,
+    }
 }
 
 /// Why the result is ambiguous, in words, if it is.

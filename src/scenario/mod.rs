@@ -181,9 +181,7 @@ impl Scenario {
 
     /// The file stem, naming the default output folder `out/<stem>/`.
     pub fn stem(&self) -> String {
-        self.path
-            .file_stem()
-            .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
+        stem_of(&self.path)
     }
 
     /// The probe, for a receiver count fixed at compile time.
@@ -209,6 +207,13 @@ impl Scenario {
         )
         .with_gains(SVector::from_column_slice(&self.gains)))
     }
+}
+
+/// The stem of a scenario file's name (`scenario` if it has none): its default output folder is
+/// `out/<stem>/`.
+pub fn stem_of(path: &Path) -> String {
+    path.file_stem()
+        .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned())
 }
 
 /// The equivalent sphere radius of a cube of side `side`, where it is known.
