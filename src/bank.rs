@@ -10,13 +10,14 @@
 //! [`PRUNE_NATS`] behind the best, or that has converged onto a better one, is dropped. Generic
 //! over any [`StaticWorld`]; it knows nothing about electrodes.
 
-use crate::experiment::Experiment;
+use crate::error::Error;
+use crate::experiment::{Experiment, Row, Rows, pass_with_next};
 use crate::filter::{FilterError, Ukf};
 use crate::model::{Pose, wrap_angle};
 use crate::refine::{self, Record};
 use crate::run::{filter_row, present};
 use crate::scene::domain::MIN_RADIUS;
-use crate::world::StaticWorld;
+use crate::world::{PathSummary, StaticWorld, pass_with_poses};
 use nalgebra::{DMatrix, DVector, SVector, Vector2};
 use rayon::prelude::*;
 
@@ -142,13 +143,25 @@ pub fn mirror<const N: usize>(x: &SVector<f64, N>, offset: usize) -> SVector<f64
     m
 }
 
-/// Rows with any current, evenly thinned to at most `most`.
-fn scored_rows(experiment: &Experiment, most: usize) -> Vec<usize> {
-    let measured: Vec<usize> = (0..experiment.rows())
-        .filter(|&k| experiment.cells(k).iter().any(|v| v.is_finite()))
-        .collect();
-    let stride = measured.len().div_ceil(most.max(1)).max(1);
-    measured.into_iter().step_by(stride).collect()
+/// Rows with any current, evenly thinned to at most `most`, as an experiment of their own with
+/// the sensor's pose at each.
+fn scored_rows(source: &dyn Rows, most: usize) -> Result<(Experiment, Vec<Pose>), Error> {
+    let stride = source.measured_rows().div_ceil(most.max(1)).max(1);
+    let m = source.receivers();
+    let mut experiment = Experiment::empty(source.path(), m, false, Vec::new());
+    let mut poses = Vec::new();
+    let mut measured = 0;
+    pass_with_poses(source, &mut |_, row, pose| {
+        if row.currents(m).iter().any(|v| v.is_finite()) {
+            if measured % stride == 0 {
+                experiment.push(row, 0);
+                poses.push(*pose);
+            }
+            measured += 1;
+        }
+        Ok(())
+    })?;
+    Ok((experiment, poses))
 }
 
 /// The reach of the probe: the largest distance from the sensor's reference point at which a
@@ -254,8 +267,8 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 #[allow(clippy::too_many_arguments)]
 pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
-    experiment: &Experiment,
-    poses: &[Pose],
+    source: &dyn Rows,
+    path: &PathSummary,
     inv_sd: &SVector<f64, M>,
     base: &SVector<f64, N>,
     base_sd: &SVector<f64, N>,
@@ -282,23 +295,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let reach = reach(system, &far, spread, inv_sd, &free);
 
     // The cells: a square grid around the path, kept within reach of it.
-    let path: Vec<Vector2<f64>> = poses.iter().map(|p| p.position).collect();
-    let (mut lo, mut hi) = (
-        Vector2::repeat(f64::INFINITY),
-        Vector2::repeat(f64::NEG_INFINITY),
-    );
-    for p in &path {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    lo -= Vector2::repeat(reach);
-    hi += Vector2::repeat(reach);
-    let path_stride = path.len().div_ceil(256).max(1);
-    let near_path = |c: &Vector2<f64>| {
-        path.iter()
-            .step_by(path_stride)
-            .any(|p| (c - p).norm() <= reach)
-    };
+    let lo = path.lo - Vector2::repeat(reach);
+    let hi = path.hi + Vector2::repeat(reach);
+    let near_path = |c: &Vector2<f64>| path.points.iter().any(|p| (c - p).norm() <= reach);
     let mut h = reach / 8.0;
     while ((hi.x - lo.x) / h).ceil() * ((hi.y - lo.y) / h).ceil() > 4000.0 {
         h *= 1.25;
@@ -316,18 +315,22 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         return Vec::new();
     }
 
-    // The rows scored, with their measurements and 1/σ (zero for a missing cell).
-    let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> =
-        scored_rows(experiment, (evaluations / cells.len()).clamp(32, 4096))
-            .into_iter()
-            .filter_map(|k| {
-                present::<M>(experiment, k).map(|(z, mask)| {
-                    let weights =
-                        SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
-                    (k, z, weights)
-                })
+    // The rows scored, with their measurements and 1/σ (zero for a missing cell), gathered
+    // with their poses into an experiment of their own (k indexes it).
+    let Ok((experiment, poses)) = scored_rows(source, (evaluations / cells.len()).clamp(32, 4096))
+    else {
+        return Vec::new();
+    };
+    let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> = (0..experiment.rows())
+        .filter_map(|k| {
+            present::<M>(&experiment, k).map(|(z, mask)| {
+                let weights =
+                    SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
+                (k, z, weights)
             })
-            .collect();
+        })
+        .collect();
+    let (experiment, poses) = (&experiment, poses.as_slice());
     let prior =
         DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
 
@@ -512,6 +515,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     kept.into_iter().map(|(start, _)| start).collect()
 }
 
+/// Most rows read ahead of the bank's filters.
+const BUFFERED_ROWS: usize = 4096;
+
 /// A filter of the bank as it runs.
 struct Running<'a, const N: usize, const M: usize> {
     ukf: Ukf<N, M>,
@@ -544,13 +550,13 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     template: &Ukf<N, M>,
     process_sd: &SVector<f64, N>,
-    experiment: &Experiment,
+    source: &dyn Rows,
     starts: &[Start<N>],
     frames: &[usize],
     prior: Option<&Start<N>>,
     last_pose: &Pose,
-) -> Verdict<N> {
-    let rows = experiment.rows();
+) -> Result<Verdict<N>, Error> {
+    let rows = source.rows();
     let mut running: Vec<Running<'_, N, M>> = starts
         .iter()
         .map(|start| {
@@ -577,13 +583,24 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .collect();
     let o = system.object_offset();
     let chunk = (rows / 20).max(50);
-    let mut begin = 0;
-    while begin < rows {
-        let end = (begin + chunk).min(rows);
+    // The rows of the current chunk, read in pieces of at most BUFFERED_ROWS: every filter
+    // runs over a piece before the next is read.
+    let mut buffer: Vec<(usize, Row, Option<f64>)> = Vec::with_capacity(chunk.min(BUFFERED_ROWS));
+    pass_with_next(source, &mut |k, row, next| {
+        buffer.push((k, *row, next));
+        let end = k + 1;
+        let chunk_ends = end % chunk == 0 || end == rows;
+        if !chunk_ends && buffer.len() < BUFFERED_ROWS {
+            return Ok(());
+        }
         running
             .par_iter_mut()
             .filter(|r| r.outcome.complete())
-            .for_each(|r| advance(system, experiment, process_sd, r, begin..end));
+            .for_each(|r| advance(system, process_sd, r, &buffer));
+        buffer.clear();
+        if !chunk_ends {
+            return Ok(());
+        }
         // Prune: far behind the best, or converged onto a better hypothesis.
         let mut alive: Vec<usize> = (0..running.len())
             .filter(|&i| running[i].outcome.complete())
@@ -634,8 +651,8 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         for r in &mut running {
             r.at_chunk_start = r.outcome.log_likelihood;
         }
-        begin = end;
-    }
+        Ok(())
+    })?;
     let mut outcomes: Vec<Outcome<N>> = running
         .into_iter()
         .map(|mut r| {
@@ -687,11 +704,11 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         outcomes[0].complete()
             && (outcomes[0].log_likelihood - outcomes[i].log_likelihood).abs() < AMBIGUITY_NATS
     });
-    Verdict {
+    Ok(Verdict {
         outcomes,
         runner_up,
         ambiguous,
-    }
+    })
 }
 
 /// Whether two states put the object (centre and radius) and every other length within
@@ -718,14 +735,12 @@ fn same_state<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// Runs one filter of the bank over `range`.
 fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
-    experiment: &Experiment,
     process_sd: &SVector<f64, N>,
     r: &mut Running<'_, N, M>,
-    range: std::ops::Range<usize>,
+    rows: &[(usize, Row, Option<f64>)],
 ) {
-    for k in range {
-        let result: Result<_, FilterError> =
-            filter_row(&mut r.ukf, system, experiment, k, process_sd);
+    for &(k, ref row, next) in rows {
+        let result: Result<_, FilterError> = filter_row(&mut r.ukf, system, row, next, process_sd);
         match result {
             Ok((innovation, posterior, _, _)) => {
                 if let (Some(nis), Some(ll)) = (innovation.nis, innovation.log_likelihood) {

@@ -24,7 +24,7 @@ fn read_table(path: &Path) -> Result<Table, InputError> {
         path: path.to_path_buf(),
         source,
     })?;
-    let mut reader = CsvRows::new(path, &text)?;
+    let mut reader = CsvRows::new(path, text.as_slice())?;
     let columns = reader.columns().to_vec();
     let time = columns
         .iter()

@@ -3,7 +3,10 @@
 //! names them once on stderr). An empty or NaN current is a missing cell: the filter updates with
 //! the receivers that are present, and a row with none only predicts.
 
-use crate::error::{InputError, Location};
+use crate::error::{Error, InputError, Location};
+use crate::run::MAX_STATES;
+use crate::scenario::MAX_RECEIVERS;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// A recorded (or simulated) experiment, column by column.
@@ -104,9 +107,9 @@ pub fn read_experiment(
 /// A CSV's header and its data rows, read one row at a time: the one reading path of input CSVs
 /// and of `elocate compare`. Cells are trimmed; a header may start with a UTF-8 byte-order mark.
 /// Every error names the file, line and column.
-pub struct CsvRows<'a> {
+pub struct CsvRows<'a, R: Read = &'a [u8]> {
     path: &'a Path,
-    reader: csv::Reader<&'a [u8]>,
+    reader: csv::Reader<R>,
     columns: Vec<String>,
     record: csv::ByteRecord,
 }
@@ -130,10 +133,10 @@ pub struct CsvRow<'r> {
     record: &'r csv::ByteRecord,
 }
 
-impl<'a> CsvRows<'a> {
-    /// Reads the header of `text`, the bytes of the CSV `path`: an empty file, an unreadable
-    /// header or a column named twice is an error.
-    pub fn new(path: &'a Path, text: &'a [u8]) -> Result<Self, InputError> {
+impl<'a, R: Read> CsvRows<'a, R> {
+    /// Reads the header of `text`, the bytes (or a reader) of the CSV `path`: an empty file, an
+    /// unreadable header or a column named twice is an error.
+    pub fn new(path: &'a Path, text: R) -> Result<Self, InputError> {
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(true)
             .trim(csv::Trim::All)
@@ -256,6 +259,335 @@ fn csv_error(path: &Path, e: csv::Error) -> InputError {
     )
 }
 
+/// One row of an input CSV: the controls, the currents (a missing cell is NaN) and, when the
+/// CSV has them, the true states.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    /// t_k (s).
+    pub t: f64,
+    /// V_k (m/s).
+    pub v: f64,
+    /// ω_k (rad/s).
+    pub omega: f64,
+    /// Currents (first m entries), NaN in a missing cell.
+    pub cells: [f64; MAX_RECEIVERS],
+    /// True states (first n entries), when every truth column is present.
+    pub truth: Option<[f64; MAX_STATES]>,
+}
+
+impl Row {
+    /// The first `m` currents, a missing cell as NaN.
+    pub fn currents(&self, m: usize) -> &[f64] {
+        &self.cells[..m]
+    }
+}
+
+/// A record read from the start, as many times as an estimator needs: an [`Experiment`] in
+/// memory, or a [`CsvSource`] that parses its file again at every pass and holds no rows.
+pub trait Rows: Sync {
+    /// The CSV it comes from.
+    fn path(&self) -> &Path;
+    /// Number of rows.
+    fn rows(&self) -> usize;
+    /// Number of receivers m.
+    fn receivers(&self) -> usize;
+    /// Rows with at least one current.
+    fn measured_rows(&self) -> usize;
+    /// Rows without any current (predicted only).
+    fn rows_without_currents(&self) -> usize;
+    /// Rows with some, but not all, currents.
+    fn partial_rows(&self) -> usize;
+    /// Missing current cells.
+    fn missing_cells(&self) -> usize;
+    /// Whether the rows carry the true states.
+    fn has_truth(&self) -> bool;
+    /// Calls `visit(k, row)` for every row in order; stops at the first error.
+    fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error>;
+}
+
+/// Calls `visit(k, row, t_{k+1})` for every row in order, with the next row's time (`None` for
+/// the last row): what a filter step needs to predict to the next row.
+pub fn pass_with_next(
+    rows: &dyn Rows,
+    visit: &mut dyn FnMut(usize, &Row, Option<f64>) -> Result<(), Error>,
+) -> Result<(), Error> {
+    let mut pending: Option<(usize, Row)> = None;
+    rows.pass(&mut |k, row| {
+        if let Some((j, previous)) = pending.take() {
+            visit(j, &previous, Some(row.t))?;
+        }
+        pending = Some((k, *row));
+        Ok(())
+    })?;
+    if let Some((j, last)) = pending {
+        visit(j, &last, None)?;
+    }
+    Ok(())
+}
+
+impl Experiment {
+    /// Row k as a [`Row`].
+    pub fn row(&self, k: usize) -> Row {
+        let mut cells = [f64::NAN; MAX_RECEIVERS];
+        cells[..self.receivers].copy_from_slice(self.cells(k));
+        Row {
+            t: self.t[k],
+            v: self.v[k],
+            omega: self.omega[k],
+            cells,
+            truth: self.truth(k).map(|t| {
+                let mut s = [0.0; MAX_STATES];
+                s[..t.len()].copy_from_slice(t);
+                s
+            }),
+        }
+    }
+
+    /// The experiment of the listed rows only, in their order (for a fit on a subset).
+    pub fn subset(&self, rows: &[usize]) -> Self {
+        let m = self.receivers;
+        Self {
+            path: self.path.clone(),
+            t: rows.iter().map(|&k| self.t[k]).collect(),
+            v: rows.iter().map(|&k| self.v[k]).collect(),
+            omega: rows.iter().map(|&k| self.omega[k]).collect(),
+            receivers: m,
+            currents: rows.iter().flat_map(|&k| self.cells(k).to_vec()).collect(),
+            measured: rows.iter().map(|&k| self.measured[k]).collect(),
+            truth: None,
+            ignored: Vec::new(),
+        }
+    }
+
+    /// An empty experiment to gather rows into.
+    pub(crate) fn empty(
+        path: &Path,
+        receivers: usize,
+        with_truth: bool,
+        ignored: Vec<String>,
+    ) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            t: Vec::new(),
+            v: Vec::new(),
+            omega: Vec::new(),
+            receivers,
+            currents: Vec::new(),
+            measured: Vec::new(),
+            truth: with_truth.then(Vec::new),
+            ignored,
+        }
+    }
+
+    /// Appends a row (n true states, if it has them).
+    pub fn push(&mut self, row: &Row, n: usize) {
+        let m = self.receivers;
+        self.t.push(row.t);
+        self.v.push(row.v);
+        self.omega.push(row.omega);
+        self.currents.extend_from_slice(&row.cells[..m]);
+        self.measured
+            .push(row.cells[..m].iter().all(|c| c.is_finite()));
+        if let (Some(all), Some(truth)) = (self.truth.as_mut(), &row.truth) {
+            all.extend_from_slice(&truth[..n]);
+        }
+    }
+}
+
+impl Rows for Experiment {
+    fn path(&self) -> &Path {
+        &self.path
+    }
+    fn rows(&self) -> usize {
+        Experiment::rows(self)
+    }
+    fn receivers(&self) -> usize {
+        self.receivers
+    }
+    fn measured_rows(&self) -> usize {
+        Experiment::rows(self) - Experiment::rows_without_currents(self)
+    }
+    fn rows_without_currents(&self) -> usize {
+        Experiment::rows_without_currents(self)
+    }
+    fn partial_rows(&self) -> usize {
+        self.missing() - Experiment::rows_without_currents(self)
+    }
+    fn missing_cells(&self) -> usize {
+        Experiment::missing_cells(self)
+    }
+    fn has_truth(&self) -> bool {
+        self.truth.is_some()
+    }
+    fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error> {
+        for k in 0..Experiment::rows(self) {
+            visit(k, &self.row(k))?;
+        }
+        Ok(())
+    }
+}
+
+/// The columns of an input CSV, as the header assigns them.
+struct Layout {
+    names: Vec<String>,
+    roles: Vec<Role>,
+    ignored: Vec<String>,
+    with_truth: bool,
+    time_column: usize,
+}
+
+impl Layout {
+    /// The layout of a header for m receivers and a scene's `states`: every required column
+    /// present, and either every truth column or none.
+    fn of<R: Read>(
+        rows: &CsvRows<'_, R>,
+        receivers: usize,
+        states: &[&str],
+    ) -> Result<Self, InputError> {
+        let names = rows.columns().to_vec();
+        let mut roles = Vec::with_capacity(names.len());
+        let mut ignored = Vec::new();
+        for name in &names {
+            let role = match name.as_str() {
+                "t" => Role::Time,
+                "v" => Role::Speed,
+                "omega" => Role::YawRate,
+                other => {
+                    let current = other
+                        .strip_prefix('i')
+                        .and_then(|k| k.parse::<usize>().ok())
+                        .filter(|k| (1..=receivers).contains(k));
+                    let truth = other
+                        .strip_prefix("true_")
+                        .and_then(|s| states.iter().position(|n| *n == s));
+                    match (current, truth) {
+                        (Some(k), _) => Role::Current(k - 1),
+                        (None, Some(i)) => Role::Truth(i),
+                        _ => {
+                            ignored.push(name.clone());
+                            Role::Ignored
+                        }
+                    }
+                }
+            };
+            roles.push(role);
+        }
+        let mut required: Vec<String> = ["t", "v", "omega"].iter().map(|s| s.to_string()).collect();
+        required.extend((1..=receivers).map(|k| format!("i{k}")));
+        if let Some(missing) = required.iter().find(|r| !names.contains(r)) {
+            return Err(rows.header_error(
+                0,
+                format!(
+                    "missing required column `{missing}` (need t, v, omega, i1 … i{receivers})"
+                ),
+            ));
+        }
+        let truth_columns = roles.iter().filter(|r| matches!(r, Role::Truth(_))).count();
+        if truth_columns != 0 && truth_columns != states.len() {
+            let missing: Vec<String> = states
+                .iter()
+                .map(|s| format!("true_{s}"))
+                .filter(|c| !names.contains(c))
+                .collect();
+            return Err(rows.header_error(
+                0,
+                format!("incomplete truth: missing {}", missing.join(", ")),
+            ));
+        }
+        let time_column = names.iter().position(|c| c == "t").unwrap_or(0);
+        Ok(Self {
+            names,
+            roles,
+            ignored,
+            with_truth: truth_columns == states.len(),
+            time_column,
+        })
+    }
+
+    /// Reads every data row of `rows` in order into `visit(k, row)`: each cell checked, t
+    /// strictly increasing, and at least one row.
+    fn read<R: Read>(
+        &self,
+        path: &Path,
+        rows: &mut CsvRows<'_, R>,
+        visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>,
+    ) -> Result<usize, Error> {
+        let mut previous: Option<f64> = None;
+        let mut count = 0;
+        let mut parsed = Row {
+            t: f64::NAN,
+            v: f64::NAN,
+            omega: f64::NAN,
+            cells: [f64::NAN; MAX_RECEIVERS],
+            truth: self.with_truth.then_some([0.0; MAX_STATES]),
+        };
+        while let Some(row) = rows.next_row()? {
+            for (column, role) in self.roles.iter().enumerate() {
+                if matches!(role, Role::Ignored) {
+                    continue;
+                }
+                let cell = row.cell(column);
+                let name = &self.names[column];
+                let number = |cell: Cell| -> Result<f64, InputError> {
+                    match cell {
+                        Cell::Empty => {
+                            Err(row.error(column, format!("column `{name}`: empty cell")))
+                        }
+                        Cell::NotANumber(text) => Err(
+                            row.error(column, format!("column `{name}`: `{text}` is not a number"))
+                        ),
+                        Cell::Number(x) if !x.is_finite() => Err(row.error(
+                            column,
+                            format!("column `{name}`: {} is not finite", row.text(column)),
+                        )),
+                        Cell::Number(x) => Ok(x),
+                    }
+                };
+                match role {
+                    Role::Time => parsed.t = number(cell)?,
+                    Role::Speed => parsed.v = number(cell)?,
+                    Role::YawRate => parsed.omega = number(cell)?,
+                    Role::Truth(i) => {
+                        if let Some(truth) = parsed.truth.as_mut() {
+                            truth[*i] = number(cell)?;
+                        }
+                    }
+                    Role::Current(k) => {
+                        parsed.cells[*k] = match cell {
+                            Cell::Empty => f64::NAN,
+                            Cell::Number(x) if x.is_nan() => f64::NAN,
+                            other => number(other)?,
+                        }
+                    }
+                    Role::Ignored => {}
+                }
+            }
+            if let Some(previous) = previous
+                && parsed.t <= previous
+            {
+                return Err(row
+                    .error(
+                        self.time_column,
+                        format!("t must increase strictly: {} follows {previous}", parsed.t),
+                    )
+                    .into());
+            }
+            previous = Some(parsed.t);
+            visit(count, &parsed)?;
+            count += 1;
+        }
+        if count == 0 {
+            let after_header = Location::File {
+                path: path.to_path_buf(),
+                line: 2,
+                column: 1,
+            };
+            return Err(InputError::at(after_header, "no data rows after the header").into());
+        }
+        Ok(count)
+    }
+}
+
 /// Parses the bytes of an input CSV named `path`.
 pub fn parse_experiment(
     path: &Path,
@@ -264,138 +596,162 @@ pub fn parse_experiment(
     states: &[&str],
 ) -> Result<Experiment, InputError> {
     let mut rows = CsvRows::new(path, text)?;
-    let names = rows.columns().to_vec();
-    let mut roles = Vec::with_capacity(names.len());
-    let mut ignored = Vec::new();
-    for name in &names {
-        let role = match name.as_str() {
-            "t" => Role::Time,
-            "v" => Role::Speed,
-            "omega" => Role::YawRate,
-            other => {
-                let current = other
-                    .strip_prefix('i')
-                    .and_then(|k| k.parse::<usize>().ok())
-                    .filter(|k| (1..=receivers).contains(k));
-                let truth = other
-                    .strip_prefix("true_")
-                    .and_then(|s| states.iter().position(|n| *n == s));
-                match (current, truth) {
-                    (Some(k), _) => Role::Current(k - 1),
-                    (None, Some(i)) => Role::Truth(i),
-                    _ => {
-                        ignored.push(name.clone());
-                        Role::Ignored
-                    }
-                }
-            }
-        };
-        roles.push(role);
-    }
-    let mut required: Vec<String> = ["t", "v", "omega"].iter().map(|s| s.to_string()).collect();
-    required.extend((1..=receivers).map(|k| format!("i{k}")));
-    if let Some(missing) = required.iter().find(|r| !names.contains(r)) {
-        return Err(rows.header_error(
-            0,
-            format!("missing required column `{missing}` (need t, v, omega, i1 … i{receivers})"),
-        ));
-    }
-    let truth_columns = roles.iter().filter(|r| matches!(r, Role::Truth(_))).count();
-    if truth_columns != 0 && truth_columns != states.len() {
-        let missing: Vec<String> = states
-            .iter()
-            .map(|s| format!("true_{s}"))
-            .filter(|c| !names.contains(c))
-            .collect();
-        return Err(rows.header_error(
-            0,
-            format!("incomplete truth: missing {}", missing.join(", ")),
-        ));
-    }
-    let with_truth = truth_columns == states.len();
+    let layout = Layout::of(&rows, receivers, states)?;
+    let mut experiment =
+        Experiment::empty(path, receivers, layout.with_truth, layout.ignored.clone());
     let n = states.len();
-    let time_column = names.iter().position(|c| c == "t").unwrap_or(0);
-    let mut experiment = Experiment {
-        path: path.to_path_buf(),
-        t: Vec::new(),
-        v: Vec::new(),
-        omega: Vec::new(),
-        receivers,
-        currents: Vec::new(),
-        measured: Vec::new(),
-        truth: with_truth.then(Vec::new),
-        ignored,
-    };
-    let mut currents = vec![0.0; receivers];
-    let mut truth = vec![0.0; n];
-    while let Some(row) = rows.next_row()? {
-        let (mut t, mut v, mut omega) = (f64::NAN, f64::NAN, f64::NAN);
-        let mut complete = true;
-        for (column, role) in roles.iter().enumerate() {
-            if matches!(role, Role::Ignored) {
-                continue;
-            }
-            let cell = row.cell(column);
-            let name = &names[column];
-            let number = |cell: Cell| -> Result<f64, InputError> {
-                match cell {
-                    Cell::Empty => Err(row.error(column, format!("column `{name}`: empty cell"))),
-                    Cell::NotANumber(text) => {
-                        Err(row.error(column, format!("column `{name}`: `{text}` is not a number")))
-                    }
-                    Cell::Number(x) if !x.is_finite() => Err(row.error(
-                        column,
-                        format!("column `{name}`: {} is not finite", row.text(column)),
-                    )),
-                    Cell::Number(x) => Ok(x),
-                }
-            };
-            match role {
-                Role::Time => t = number(cell)?,
-                Role::Speed => v = number(cell)?,
-                Role::YawRate => omega = number(cell)?,
-                Role::Truth(i) => truth[*i] = number(cell)?,
-                Role::Current(k) => match cell {
-                    Cell::Empty => {
-                        complete = false;
-                        currents[*k] = f64::NAN;
-                    }
-                    Cell::Number(x) if x.is_nan() => {
-                        complete = false;
-                        currents[*k] = f64::NAN;
-                    }
-                    other => currents[*k] = number(other)?,
-                },
-                Role::Ignored => {}
-            }
-        }
-        if let Some(&previous) = experiment.t.last()
-            && t <= previous
-        {
-            return Err(row.error(
-                time_column,
-                format!("t must increase strictly: {t} follows {previous}"),
-            ));
-        }
-        experiment.t.push(t);
-        experiment.v.push(v);
-        experiment.omega.push(omega);
-        experiment.currents.extend_from_slice(&currents);
-        experiment.measured.push(complete);
-        if let Some(all) = experiment.truth.as_mut() {
-            all.extend_from_slice(&truth);
-        }
-    }
-    if experiment.t.is_empty() {
-        let after_header = Location::File {
-            path: path.to_path_buf(),
-            line: 2,
-            column: 1,
-        };
-        return Err(InputError::at(
-            after_header,
-            "no data rows after the header",
-        ));
-    }
+    layout
+        .read(path, &mut rows, &mut |_, row| {
+            experiment.push(row, n);
+            Ok(())
+        })
+        .map_err(|e| match e {
+            Error::Input(e) => e,
+            other => InputError::at(Location::WholeFile(path.to_path_buf()), other.to_string()),
+        })?;
     Ok(experiment)
+}
+
+/// An input CSV read as a stream: opening it reads it once through (every cell checked, the
+/// rows and missing cells counted), and every [`Rows::pass`] parses the file again, holding one
+/// row at a time. A file that changes between passes is an error.
+#[derive(Debug, Clone)]
+pub struct CsvSource {
+    path: PathBuf,
+    receivers: usize,
+    states: Vec<&'static str>,
+    rows: usize,
+    measured_rows: usize,
+    partial_rows: usize,
+    missing_cells: usize,
+    has_truth: bool,
+    /// Columns that were ignored.
+    pub ignored: Vec<String>,
+    /// Rows read over every pass so far (for a progress bar).
+    pub progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl CsvSource {
+    /// Opens and checks the CSV `path` for m receivers and a scene's `states`.
+    pub fn open(
+        path: &Path,
+        receivers: usize,
+        states: &'static [&'static str],
+    ) -> Result<Self, InputError> {
+        let mut source = Self {
+            path: path.to_path_buf(),
+            receivers,
+            states: states.to_vec(),
+            rows: 0,
+            measured_rows: 0,
+            partial_rows: 0,
+            missing_cells: 0,
+            has_truth: false,
+            ignored: Vec::new(),
+            progress: Default::default(),
+        };
+        let (mut measured, mut partial, mut cells) = (0, 0, 0);
+        let (rows, layout) = source
+            .read(&mut |_, row| {
+                let missing = row.cells[..receivers].iter().filter(|c| c.is_nan()).count();
+                cells += missing;
+                if missing < receivers {
+                    measured += 1;
+                }
+                if missing > 0 && missing < receivers {
+                    partial += 1;
+                }
+                Ok(())
+            })
+            .map_err(|e| match e {
+                Error::Input(e) => e,
+                other => InputError::at(Location::WholeFile(path.to_path_buf()), other.to_string()),
+            })?;
+        source.rows = rows;
+        source.measured_rows = measured;
+        source.partial_rows = partial;
+        source.missing_cells = cells;
+        source.has_truth = layout.with_truth;
+        source.ignored = layout.ignored;
+        Ok(source)
+    }
+
+    fn read(
+        &self,
+        visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>,
+    ) -> Result<(usize, Layout), Error> {
+        let file = std::fs::File::open(&self.path).map_err(|source| InputError::Read {
+            path: self.path.clone(),
+            source,
+        })?;
+        let reader = std::io::BufReader::with_capacity(1 << 16, file);
+        let mut rows = CsvRows::new(&self.path, reader)?;
+        let layout = Layout::of(&rows, self.receivers, &self.states)?;
+        let progress = &self.progress;
+        let count = layout.read(&self.path, &mut rows, &mut |k, row| {
+            if k % 1024 == 1023 {
+                progress.fetch_add(1024, std::sync::atomic::Ordering::Relaxed);
+            }
+            visit(k, row)
+        })?;
+        Ok((count, layout))
+    }
+
+    /// Reads the whole record into memory (for the smoother and the refinement, which need
+    /// every row at once).
+    pub fn load(&self) -> Result<Experiment, Error> {
+        let mut experiment = Experiment::empty(
+            &self.path,
+            self.receivers,
+            self.has_truth,
+            self.ignored.clone(),
+        );
+        let n = self.states.len();
+        self.pass(&mut |_, row| {
+            experiment.push(row, n);
+            Ok(())
+        })?;
+        Ok(experiment)
+    }
+}
+
+impl Rows for CsvSource {
+    fn path(&self) -> &Path {
+        &self.path
+    }
+    fn rows(&self) -> usize {
+        self.rows
+    }
+    fn receivers(&self) -> usize {
+        self.receivers
+    }
+    fn measured_rows(&self) -> usize {
+        self.measured_rows
+    }
+    fn rows_without_currents(&self) -> usize {
+        self.rows - self.measured_rows
+    }
+    fn partial_rows(&self) -> usize {
+        self.partial_rows
+    }
+    fn missing_cells(&self) -> usize {
+        self.missing_cells
+    }
+    fn has_truth(&self) -> bool {
+        self.has_truth
+    }
+    fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error> {
+        let (count, _) = self.read(visit)?;
+        if count != self.rows {
+            return Err(InputError::at(
+                Location::WholeFile(self.path.clone()),
+                format!(
+                    "the file changed while it was read: {count} rows where it had {}",
+                    self.rows
+                ),
+            )
+            .into());
+        }
+        Ok(())
+    }
 }

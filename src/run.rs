@@ -5,13 +5,13 @@
 
 use crate::bank::{self, Origin, Spread, Start, Verdict};
 use crate::error::{Error, InputError, Location};
-use crate::experiment::Experiment;
+use crate::experiment::{Experiment, Row, Rows, pass_with_next};
 use crate::filter::{FilterError, Innovation, Prediction, SmootherStep, System, Ukf, rts_smooth};
 use crate::model::wrap_angle;
 use crate::refine::{self, Record, center_covariance};
 use crate::scenario::{MAX_RECEIVERS, Scenario, Search};
 use crate::scene::{Control, CornerSystem, SceneKind, SphereSystem};
-use crate::world::{StaticWorld, dead_reckon};
+use crate::world::{PathSummary, StaticWorld, dead_reckon};
 use nalgebra::{SMatrix, SVector};
 use std::time::Instant;
 
@@ -183,13 +183,12 @@ pub struct MissingCounts {
 }
 
 impl MissingCounts {
-    /// The counts of an experiment.
-    pub fn of(experiment: &Experiment) -> Self {
-        let rows = experiment.rows_without_currents();
+    /// The counts of a record.
+    pub fn of(record: &dyn Rows) -> Self {
         Self {
-            rows,
-            partial_rows: experiment.missing() - rows,
-            cells: experiment.missing_cells(),
+            rows: record.rows_without_currents(),
+            partial_rows: record.partial_rows(),
+            cells: record.missing_cells(),
         }
     }
 }
@@ -203,6 +202,8 @@ pub struct RunOutput {
     pub state_names: &'static [&'static str],
     /// Receiver count m.
     pub receivers: usize,
+    /// Rows of the record.
+    pub rows: usize,
     /// The estimate tables: the filter's first, then the smoother's, the refinement's and the
     /// other surviving hypotheses', as made.
     pub tables: Vec<EstimateTable>,
@@ -231,6 +232,9 @@ pub struct RunOutput {
     pub medium_conductivity: f64,
     /// Electrodes of the probe (for drawing).
     pub electrodes: Vec<crate::model::Electrode>,
+    /// The sensor's dead-reckoned pose at each row of the filter's table, when that table is a
+    /// thinned display copy of the record (a streamed run); `None` when it has every row.
+    pub display_poses: Option<Vec<crate::model::Pose>>,
 }
 
 impl RunOutput {
@@ -250,46 +254,105 @@ impl RunOutput {
     }
 }
 
-/// Runs the estimators of the scenario over the experiment.
+/// Where an estimator's records go as they are made: every table's records, in order, table
+/// after table (the filter's, the smoother's, the refinement's, then the other hypotheses').
+pub trait RecordSink {
+    /// Takes the next record of `estimator`'s table.
+    fn record(&mut self, estimator: Estimator, record: &StepRecord) -> Result<(), Error>;
+}
+
+/// A sink that keeps every record: the estimate tables of an in-memory run.
+#[derive(Debug, Default)]
+pub struct TableSink {
+    /// The tables, in the order their first record came.
+    pub tables: Vec<EstimateTable>,
+}
+
+impl RecordSink for TableSink {
+    fn record(&mut self, estimator: Estimator, record: &StepRecord) -> Result<(), Error> {
+        match self.tables.last_mut() {
+            Some(table) if table.estimator == estimator => table.records.push(*record),
+            _ => self.tables.push(EstimateTable {
+                estimator,
+                records: vec![*record],
+            }),
+        }
+        Ok(())
+    }
+}
+
+/// Runs the estimators of the scenario over an experiment in memory; every table is kept.
 pub fn run(
     scenario: &Scenario,
     experiment: &Experiment,
     options: RunOptions,
 ) -> Result<RunOutput, Error> {
+    let mut sink = TableSink::default();
+    let mut output = run_into(scenario, experiment, Some(experiment), options, &mut sink)?;
+    output.tables = sink.tables;
+    Ok(output)
+}
+
+/// Runs the estimators of the scenario over `source`, handing every record to `sink` as it is
+/// made; the returned output has no tables. Without `--smooth` or `--refine` the run holds no
+/// row of the record beyond the few the bank scores; the smoother and the refinement need the
+/// whole record, `memory` (the same rows as `source`, in memory).
+pub fn run_into(
+    scenario: &Scenario,
+    source: &dyn Rows,
+    memory: Option<&Experiment>,
+    options: RunOptions,
+    sink: &mut dyn RecordSink,
+) -> Result<RunOutput, Error> {
     let m = scenario.receivers();
-    if experiment.receivers != m {
+    if source.receivers() != m {
         return Err(InputError::at(
-            Location::WholeFile(experiment.path.clone()),
+            Location::WholeFile(source.path().to_path_buf()),
             format!(
                 "the CSV has {} receivers, the scenario {m}",
-                experiment.receivers
+                source.receivers()
             ),
         )
         .into());
     }
-    crate::with_receivers!(m, M => run_with::<M>(scenario, experiment, options),
+    if (options.smooth || options.refine) && memory.is_none() {
+        return Err(Error::Output(
+            "the smoother and the refinement need the record in memory".into(),
+        ));
+    }
+    let run = Inputs {
+        scenario,
+        source,
+        memory,
+        options,
+    };
+    crate::with_receivers!(m, M => run_with::<M>(&run, sink),
         _ => Err(InputError::at(Location::WholeFile(scenario.path.clone()), "unsupported number of receivers").into()))
 }
 
-fn run_with<const M: usize>(
-    scenario: &Scenario,
-    experiment: &Experiment,
+/// What a run reads.
+struct Inputs<'a> {
+    scenario: &'a Scenario,
+    source: &'a dyn Rows,
+    memory: Option<&'a Experiment>,
     options: RunOptions,
+}
+
+fn run_with<const M: usize>(
+    run: &Inputs<'_>,
+    sink: &mut dyn RecordSink,
 ) -> Result<RunOutput, Error> {
+    let scenario = run.scenario;
     let model = scenario.measurement_model::<M>()?;
     match (scenario.scene, scenario.estimate_contrast) {
         (SceneKind::Sphere | SceneKind::Cube, false) => {
-            reconstruct::<3, M, _>(&SphereSystem::new(model), scenario, experiment, options)
+            reconstruct::<3, M, _>(&SphereSystem::new(model), run, sink)
         }
         (SceneKind::Sphere | SceneKind::Cube, true) => {
-            reconstruct::<4, M, _>(&SphereSystem::new(model), scenario, experiment, options)
+            reconstruct::<4, M, _>(&SphereSystem::new(model), run, sink)
         }
-        (SceneKind::Corner, false) => {
-            reconstruct::<6, M, _>(&CornerSystem::new(model), scenario, experiment, options)
-        }
-        (SceneKind::Corner, true) => {
-            reconstruct::<7, M, _>(&CornerSystem::new(model), scenario, experiment, options)
-        }
+        (SceneKind::Corner, false) => reconstruct::<6, M, _>(&CornerSystem::new(model), run, sink),
+        (SceneKind::Corner, true) => reconstruct::<7, M, _>(&CornerSystem::new(model), run, sink),
     }
 }
 
@@ -303,6 +366,19 @@ fn padded<const N: usize>(x: &SVector<f64, N>) -> [f64; MAX_STATES] {
     let mut s = [0.0; MAX_STATES];
     fill::<N>(&mut s, x.iter().copied());
     s
+}
+
+/// A row's currents with zeros in the missing cells and which receivers are present; `None`
+/// when no receiver is.
+pub(crate) fn present_in<const M: usize>(row: &Row) -> Option<(SVector<f64, M>, [bool; M])> {
+    let cells = &row.cells[..M];
+    let mask: [bool; M] = std::array::from_fn(|j| cells[j].is_finite());
+    mask.iter().any(|p| *p).then(|| {
+        (
+            SVector::<f64, M>::from_fn(|j, _| if mask[j] { cells[j] } else { 0.0 }),
+            mask,
+        )
+    })
 }
 
 /// Row k's currents with zeros in the missing cells and which receivers are present; `None`
@@ -321,15 +397,16 @@ pub(crate) fn present<const M: usize>(
     })
 }
 
-/// One row of the filter (SPEC §4): update with row k's currents (or predict the measurement of
-/// a missing row), keep the posterior, then predict to row k + 1 with row k's controls.
-/// Returns the innovation, the posterior x_k and P_k, and the prediction (none for the last row).
+/// One row of the filter (SPEC §4): update with the row's currents (or predict the measurement
+/// of a missing row), keep the posterior, then predict to the next row, at `next_t`, with the
+/// row's controls. Returns the innovation, the posterior x_k and P_k, and the prediction (none
+/// for the last row).
 #[allow(clippy::type_complexity)]
 pub(crate) fn filter_row<const N: usize, const M: usize, S>(
     ukf: &mut Ukf<N, M>,
     system: &S,
-    experiment: &Experiment,
-    k: usize,
+    row: &Row,
+    next_t: Option<f64>,
     process_sd: &SVector<f64, N>,
 ) -> Result<
     (
@@ -343,20 +420,20 @@ pub(crate) fn filter_row<const N: usize, const M: usize, S>(
 where
     S: System<N, M, Control = Control>,
 {
-    let innovation = match present::<M>(experiment, k) {
+    let innovation = match present_in::<M>(row) {
         Some((z, mask)) => ukf.update_present(system, &z, &mask)?,
         None => ukf.predict_measurement(system)?,
     };
     let (x, p) = (ukf.x, ukf.p);
-    let prediction = if k + 1 < experiment.rows() {
-        let control = Control {
-            v: experiment.v[k],
-            omega: experiment.omega[k],
-        };
-        let dt = experiment.t[k + 1] - experiment.t[k];
-        Some(ukf.predict(system, &control, dt, process_sd)?)
-    } else {
-        None
+    let prediction = match next_t {
+        Some(next) => {
+            let control = Control {
+                v: row.v,
+                omega: row.omega,
+            };
+            Some(ukf.predict(system, &control, next - row.t, process_sd)?)
+        }
+        None => None,
     };
     Ok((innovation, x, p, prediction))
 }
@@ -378,27 +455,25 @@ fn nees<const N: usize, const M: usize, S: System<N, M>>(
 }
 
 /// A row's record from an estimate (x, P) and what the row measured.
-#[allow(clippy::too_many_arguments)]
 fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
-    experiment: &Experiment,
-    k: usize,
+    row: &Row,
     x: &SVector<f64, N>,
     p: &SMatrix<f64, N, N>,
     predicted: &SVector<f64, M>,
     nis: Option<f64>,
 ) -> StepRecord {
     // The row's currents as measured, a missing cell as NaN (sinks skip it; none is written).
-    let measured = present::<M>(experiment, k).map(|_| {
+    let measured = present_in::<M>(row).map(|_| {
         let mut m = [0.0; MAX_RECEIVERS];
-        m[..M].copy_from_slice(experiment.cells(k));
+        m[..M].copy_from_slice(&row.cells[..M]);
         m
     });
-    let truth = experiment.truth(k);
+    let truth = row.truth.as_ref().map(|t| &t[..N]);
     let mut record = StepRecord {
-        t: experiment.t[k],
-        v: experiment.v[k],
-        omega: experiment.omega[k],
+        t: row.t,
+        v: row.v,
+        omega: row.omega,
         state: padded(x),
         sd: [0.0; MAX_STATES],
         center_covariance: center_covariance(p, x, system.object_offset()),
@@ -412,7 +487,7 @@ fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             s
         }),
         projections: 0,
-        present: experiment.cells(k).iter().filter(|v| v.is_finite()).count() as u8,
+        present: row.cells[..M].iter().filter(|v| v.is_finite()).count() as u8,
     };
     fill::<N>(
         &mut record.sd,
@@ -422,12 +497,11 @@ fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     record
 }
 
-/// (z − h(x))ᵀ R⁻¹ (z − h(x)) and h(x) at row k, for an estimate that is not the filter's.
+/// (z − h(x))ᵀ R⁻¹ (z − h(x)) and h(x) at a row, for an estimate that is not the filter's.
 fn residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
-    experiment: &Experiment,
+    row: &Row,
     inv_sd: &SVector<f64, M>,
-    k: usize,
     x: &SVector<f64, N>,
     fallback: &[f64],
 ) -> (SVector<f64, M>, Option<f64>) {
@@ -435,7 +509,7 @@ fn residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system.project(&mut projected);
     match system.observe(&projected) {
         Some(h) => {
-            let nis = present::<M>(experiment, k).map(|(z, mask)| {
+            let nis = present_in::<M>(row).map(|(z, mask)| {
                 let weights =
                     SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
                 (z - h).component_mul(&weights).norm_squared()
@@ -446,64 +520,68 @@ fn residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     }
 }
 
-/// The filter from one start over the whole record: its table, and the smoother's steps.
-struct FilterPass<const N: usize> {
-    records: Vec<StepRecord>,
+/// The filter from the chosen start over the whole record, its records handed to the sink as
+/// they are made. With `keep`, what the smoother and the refinement need is kept per row.
+struct FilterPass<const N: usize, const M: usize> {
     /// The last row's posterior covariance.
     last_p: SMatrix<f64, N, N>,
+    /// Posterior, covariance and prediction per row (with `keep`).
     steps: Vec<SmootherStep<N>>,
+    /// The filter's ẑ per row (with `keep`): what a smoothed row outside h's domain shows.
+    predicted: Vec<SVector<f64, M>>,
+    /// The rows at `frames` (for the other hypotheses' tracks).
+    frame_rows: Vec<Row>,
     projections: u64,
     repairs: u64,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     template: &Ukf<N, M>,
     start: &Start<N>,
     process_sd: &SVector<f64, N>,
-    experiment: &Experiment,
-    smooth: bool,
-) -> Result<FilterPass<N>, Error> {
-    let rows = experiment.rows();
+    source: &dyn Rows,
+    keep: bool,
+    frames: &[usize],
+    sink: &mut dyn RecordSink,
+) -> Result<FilterPass<N, M>, Error> {
+    let rows = source.rows();
     let mut ukf = template.clone();
     ukf.x = start.x;
     ukf.p = SMatrix::from_diagonal(&start.sd.component_mul(&start.sd));
-    let mut records = Vec::with_capacity(rows);
-    let mut steps = Vec::with_capacity(if smooth { rows } else { 0 });
-    let mut last_p = ukf.p;
-    for k in 0..rows {
+    let mut pass = FilterPass {
+        last_p: ukf.p,
+        steps: Vec::with_capacity(if keep { rows } else { 0 }),
+        predicted: Vec::with_capacity(if keep { rows } else { 0 }),
+        frame_rows: Vec::with_capacity(frames.len()),
+        projections: 0,
+        repairs: 0,
+    };
+    pass_with_next(source, &mut |k, row, next| {
         let before = ukf.projections;
-        let (innovation, x, p, prediction) =
-            filter_row(&mut ukf, system, experiment, k, process_sd).map_err(|e| {
-                Error::Numerical {
-                    row: k + 1,
-                    time: experiment.t[k],
-                    message: e.to_string(),
-                }
+        let (innovation, x, p, prediction) = filter_row(&mut ukf, system, row, next, process_sd)
+            .map_err(|e| Error::Numerical {
+                row: k + 1,
+                time: row.t,
+                message: e.to_string(),
             })?;
-        let mut record = record_of(
-            system,
-            experiment,
-            k,
-            &x,
-            &p,
-            &innovation.predicted,
-            innovation.nis,
-        );
+        let mut record = record_of(system, row, &x, &p, &innovation.predicted, innovation.nis);
         record.projections = (ukf.projections - before) as u32;
-        records.push(record);
-        last_p = p;
-        if smooth {
-            steps.push(SmootherStep { x, p, prediction });
+        sink.record(Estimator::Filter, &record)?;
+        pass.last_p = p;
+        if keep {
+            pass.steps.push(SmootherStep { x, p, prediction });
+            pass.predicted.push(innovation.predicted);
         }
-    }
-    Ok(FilterPass {
-        records,
-        last_p,
-        steps,
-        projections: ukf.projections,
-        repairs: ukf.repairs,
-    })
+        if frames.get(pass.frame_rows.len()) == Some(&k) {
+            pass.frame_rows.push(*row);
+        }
+        Ok(())
+    })?;
+    pass.projections = ukf.projections;
+    pass.repairs = ukf.repairs;
+    Ok(pass)
 }
 
 /// The scene's spread for the bank: the probe's length ℓ (largest distance between two electrode
@@ -524,18 +602,18 @@ fn spread(scenario: &Scenario) -> Spread {
 
 fn reconstruct<const N: usize, const M: usize, S>(
     system: &S,
-    scenario: &Scenario,
-    experiment: &Experiment,
-    options: RunOptions,
+    run: &Inputs<'_>,
+    sink: &mut dyn RecordSink,
 ) -> Result<RunOutput, Error>
 where
     S: StaticWorld<N, M> + Sync,
 {
+    let (scenario, source, options) = (run.scenario, run.source, run.options);
     let started = Instant::now();
     let settings = &scenario.filter;
     let template = settings.ukf::<N, M>();
     let q = settings.process_sd::<N>();
-    let poses = dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
+    let rows = source.rows();
     let inv_sd = SVector::<f64, M>::from_fn(|i, _| 1.0 / settings.measurement_sd[i]);
     let o = system.object_offset();
     let given = settings.object_initial.then(|| Start {
@@ -543,8 +621,9 @@ where
         sd: SVector::from_column_slice(&settings.initial_sd),
         origin: Origin::Initial,
     });
+    let frames = crate::output::drawing::frame_rows(rows, TRACK_FRAMES);
 
-    let (start, search, hypothesis_tables) = match settings.search {
+    let (start, verdict) = match settings.search {
         Search::Off => {
             let start = given.ok_or_else(|| {
                 InputError::at(
@@ -552,9 +631,10 @@ where
                     "filter.search = \"off\" needs the object's filter.initial",
                 )
             })?;
-            (start, None, Vec::new())
+            (start, None)
         }
         Search::Bank { size } => {
+            let path = PathSummary::of(source)?;
             let mut starts: Vec<Start<N>> = Vec::new();
             if let Some(given) = given {
                 starts.push(given);
@@ -565,11 +645,11 @@ where
                 });
                 starts.truncate(size);
             }
-            let evaluations = 3 * experiment.rows() * (2 * N + 1);
+            let evaluations = 3 * rows * (2 * N + 1);
             starts.extend(bank::grid_starts(
                 system,
-                experiment,
-                &poses,
+                source,
+                &path,
                 &inv_sd,
                 &template.x,
                 &SVector::from_column_slice(&settings.initial_sd),
@@ -584,64 +664,43 @@ where
                 )
                 .into());
             }
-            let frames = crate::output::drawing::frame_rows(experiment.rows(), TRACK_FRAMES);
-            let last_pose = poses[poses.len() - 1];
             let verdict = bank::run_bank(
                 system,
                 &template,
                 &q,
-                experiment,
+                source,
                 &starts,
                 &frames,
                 given.as_ref(),
-                &last_pose,
-            );
-            let best = verdict.outcomes[0].start;
-            let tables = hypothesis_tables(system, experiment, &verdict, &frames);
-            (
-                best,
-                Some(search_report(system, experiment, &verdict)),
-                tables,
-            )
+                &path.last,
+            )?;
+            (verdict.outcomes[0].start, Some(verdict))
         }
     };
 
-    let pass = filter_pass(
-        system,
-        &template,
-        &start,
-        &q,
-        experiment,
-        options.smooth || options.refine,
-    )?;
-    let mut tables = vec![EstimateTable {
-        estimator: Estimator::Filter,
-        records: pass.records,
-    }];
+    let keep = options.smooth || options.refine;
+    let pass = filter_pass(system, &template, &start, &q, source, keep, &frames, sink)?;
     let mut steps = pass.steps;
-    if options.smooth {
+    let experiment = run.memory;
+    if let (true, Some(experiment)) = (options.smooth, experiment) {
         rts_smooth(system, &mut steps).map_err(|e| Error::Numerical {
             row: 1,
             time: experiment.t[0],
             message: format!("smoother: {e}"),
         })?;
-        let records = steps
-            .iter()
-            .enumerate()
-            .map(|(k, step)| {
-                let fallback = tables[0].records[k].predicted;
-                let (h, nis) = residual(system, experiment, &inv_sd, k, &step.x, &fallback);
-                record_of(system, experiment, k, &step.x, &step.p, &h, nis)
-            })
-            .collect();
-        tables.push(EstimateTable {
-            estimator: Estimator::Smoother,
-            records,
-        });
+        for (k, step) in steps.iter().enumerate() {
+            let row = experiment.row(k);
+            let (h, nis) = residual(system, &row, &inv_sd, &step.x, pass.predicted[k].as_slice());
+            sink.record(
+                Estimator::Smoother,
+                &record_of(system, &row, &step.x, &step.p, &h, nis),
+            )?;
+        }
     }
 
     let (mut refinement, mut crlb, mut refinement_failure) = (None, None, None);
-    if options.refine {
+    if let (true, Some(experiment)) = (options.refine, experiment) {
+        let poses = dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
         let seed = if options.smooth {
             steps[0].x
         } else {
@@ -657,35 +716,35 @@ where
         };
         // A record that cannot be fitted (a state it does not determine, a seed that cannot be
         // brought into the domain) loses the refinement only: the filter's outputs stay.
-        match refine_world(
-            system,
-            experiment,
-            &poses,
-            &record,
-            &seed,
-            &tables[0].records,
-        ) {
-            Ok((table, report, bound)) => {
-                tables.push(table);
+        match refine_world(system, experiment, &record, &seed, &pass.predicted, sink) {
+            Ok((report, bound)) => {
                 refinement = Some(report);
                 crlb = Some(bound);
             }
-            Err(e) => refinement_failure = Some(format!("refinement: {e}")),
+            Err(RefineFailure::Fit(e)) => refinement_failure = Some(format!("refinement: {e}")),
+            Err(RefineFailure::Sink(e)) => return Err(e),
         }
     }
-    tables.extend(hypothesis_tables);
+    let search = match &verdict {
+        Some(verdict) => {
+            hypothesis_tables(system, verdict, &frames, &pass.frame_rows, sink)?;
+            Some(search_report(system, verdict, &frames, source))
+        }
+        None => None,
+    };
 
     Ok(RunOutput {
         scene: scenario.scene,
         state_names: scenario.state_names(),
         receivers: M,
-        tables,
+        rows,
+        tables: Vec::new(),
         search,
         refinement,
         crlb,
         projections: pass.projections,
         repairs: pass.repairs,
-        missing: MissingCounts::of(experiment),
+        missing: MissingCounts::of(source),
         refinement_failure,
         contrast_correlation: system.contrast_index().map(|c| {
             let a = system.object_offset() + 2;
@@ -696,42 +755,46 @@ where
         side: scenario.side,
         medium_conductivity: scenario.medium_conductivity,
         electrodes: scenario.electrodes.clone(),
+        display_poses: None,
     })
 }
 
-/// The static-world fit seeded by `seed`, its table (the world in every row's sensor frame, σ
-/// from the fit's covariance), its report, and the Cramér–Rao bound (at the truth when the CSV
-/// has it, otherwise at the fit).
-#[allow(clippy::type_complexity)]
+/// Why the refinement stopped: the record could not be fitted (the run goes on without it), or
+/// a sink failed.
+enum RefineFailure {
+    Fit(refine::RefineError),
+    Sink(Error),
+}
+
+/// The static-world fit seeded by `seed`: its table (the world in every row's sensor frame, σ
+/// from the fit's covariance) into the sink, its report, and the Cramér–Rao bound (at the truth
+/// when the CSV has it, otherwise at the fit).
 fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     experiment: &Experiment,
-    poses: &[crate::model::Pose],
     record: &Record<'_, M>,
     seed: &SVector<f64, N>,
-    filtered: &[StepRecord],
-) -> Result<(EstimateTable, RefinementReport, CrlbReport), refine::RefineError> {
-    let fit = refine::fit(system, record, seed)?;
-    let records = (0..experiment.rows())
-        .map(|k| {
-            let x = system.transport(&fit.x0, &poses[k]);
-            let p = refine::covariance_at(system, &fit.x0, &fit.covariance, &poses[k]);
-            let (h, nis) = residual(
-                system,
-                experiment,
-                &record.inv_sd,
-                k,
-                &x,
-                &filtered[k].predicted,
-            );
-            record_of(system, experiment, k, &x, &p, &h, nis)
-        })
-        .collect();
+    filtered: &[SVector<f64, M>],
+    sink: &mut dyn RecordSink,
+) -> Result<(RefinementReport, CrlbReport), RefineFailure> {
+    let fit = refine::fit(system, record, seed).map_err(RefineFailure::Fit)?;
     let (at, x0) = match experiment.truth(0) {
         Some(t) => ("truth", SVector::<f64, N>::from_column_slice(t)),
         None => ("estimate", fit.x0),
     };
-    let bound = refine::cramer_rao(system, record, &x0)?;
+    let bound = refine::cramer_rao(system, record, &x0).map_err(RefineFailure::Fit)?;
+    for k in 0..experiment.rows() {
+        let pose = &record.poses[k];
+        let x = system.transport(&fit.x0, pose);
+        let p = refine::covariance_at(system, &fit.x0, &fit.covariance, pose);
+        let row = experiment.row(k);
+        let (h, nis) = residual(system, &row, &record.inv_sd, &x, filtered[k].as_slice());
+        sink.record(
+            Estimator::Refinement,
+            &record_of(system, &row, &x, &p, &h, nis),
+        )
+        .map_err(RefineFailure::Sink)?;
+    }
     let report = RefinementReport {
         initial: fit.x0.iter().copied().collect(),
         initial_sd: fit
@@ -745,23 +808,44 @@ fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         converged: fit.converged,
         cost: fit.cost,
     };
-    let table = EstimateTable {
-        estimator: Estimator::Refinement,
-        records,
-    };
     let crlb = CrlbReport {
         position: bound.position,
         states: bound.states,
         at,
     };
-    Ok((table, report, crlb))
+    Ok((report, crlb))
 }
 
 fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
-    experiment: &Experiment,
     verdict: &Verdict<N>,
+    _frames: &[usize],
+    source: &dyn Rows,
 ) -> SearchReport {
+    // The times of the rows at which hypotheses were dropped, read in one more pass only when
+    // some were.
+    let mut wanted: Vec<usize> = verdict
+        .outcomes
+        .iter()
+        .filter_map(|h| h.pruned_at)
+        .collect();
+    wanted.sort_unstable();
+    wanted.dedup();
+    let mut times: Vec<(usize, f64)> = Vec::with_capacity(wanted.len());
+    if !wanted.is_empty() {
+        let _ = source.pass(&mut |k, row| {
+            if wanted.binary_search(&k).is_ok() {
+                times.push((k, row.t));
+            }
+            Ok(())
+        });
+    }
+    let time_of = |k: usize| {
+        times
+            .iter()
+            .find(|(j, _)| *j == k)
+            .map_or(f64::NAN, |(_, t)| *t)
+    };
     let hypotheses = verdict
         .outcomes
         .iter()
@@ -771,7 +855,7 @@ fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             final_state: h.last.iter().copied().collect(),
             log_likelihood: h.log_likelihood,
             nis_mean: h.nis_mean,
-            pruned_at: h.pruned_at.map(|k| experiment.t[k]),
+            pruned_at: h.pruned_at.map(time_of),
             failure: h.failure.clone(),
         })
         .collect();
@@ -791,33 +875,26 @@ fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 }
 
 /// The tracks of the surviving hypotheses other than the best, at the frame rows (their σ is not
-/// kept: only the state is drawn).
+/// kept: only the state is drawn), into the sink.
 fn hypothesis_tables<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
-    experiment: &Experiment,
     verdict: &Verdict<N>,
     frames: &[usize],
-) -> Vec<EstimateTable> {
-    verdict
-        .outcomes
-        .iter()
-        .enumerate()
-        .skip(1)
-        .filter(|(_, h)| h.complete())
-        .map(|(i, h)| EstimateTable {
-            estimator: Estimator::Hypothesis(i + 1),
-            records: frames
-                .iter()
-                .zip(&h.track)
-                .map(|(&k, x)| {
-                    let zero = SVector::<f64, M>::zeros();
-                    let mut r = record_of(system, experiment, k, x, &SMatrix::zeros(), &zero, None);
-                    r.nees = None;
-                    r
-                })
-                .collect(),
-        })
-        .collect()
+    frame_rows: &[Row],
+    sink: &mut dyn RecordSink,
+) -> Result<(), Error> {
+    for (i, h) in verdict.outcomes.iter().enumerate().skip(1) {
+        if !h.complete() {
+            continue;
+        }
+        for ((_, row), x) in frames.iter().zip(frame_rows).zip(&h.track) {
+            let zero = SVector::<f64, M>::zeros();
+            let mut r = record_of(system, row, x, &SMatrix::zeros(), &zero, None);
+            r.nees = None;
+            sink.record(Estimator::Hypothesis(i + 1), &r)?;
+        }
+    }
+    Ok(())
 }
 
 /// Estimate minus truth, angles wrapped to (−π, π].

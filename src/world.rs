@@ -4,6 +4,8 @@
 //! first row to any later row and back. The bank of hypotheses and the batch refinement are built
 //! on it; neither knows which scene it runs.
 
+use crate::error::Error;
+use crate::experiment::{Row, Rows, pass_with_next};
 use crate::filter::System;
 use crate::model::{Pose, unicycle_step};
 use crate::scene::Control;
@@ -60,4 +62,67 @@ pub fn dead_reckon(t: &[f64], v: &[f64], omega: &[f64]) -> Vec<Pose> {
 pub fn polar_at(world: &Vector2<f64>, pose: &Pose) -> (f64, f64) {
     let c = pose.world_to_sensor(world);
     (c.norm(), c.y.atan2(c.x))
+}
+
+/// What the bank needs of the sensor's dead-reckoned path, gathered in one pass of a record
+/// without keeping every pose: its bounding box, the poses at every `stride`-th row
+/// (`stride` = ⌈rows / 256⌉) and the last pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PathSummary {
+    /// Lower corner of the box of every position.
+    pub lo: Vector2<f64>,
+    /// Upper corner.
+    pub hi: Vector2<f64>,
+    /// Positions at rows 0, stride, 2 stride, ….
+    pub points: Vec<Vector2<f64>>,
+    /// The pose at the last row.
+    pub last: Pose,
+}
+
+/// Positions kept along the path by [`PathSummary`].
+pub const PATH_POINTS: usize = 256;
+
+/// Calls `visit(k, row, pose_k)` for every row of `rows` with the sensor's dead-reckoned pose
+/// (the same arithmetic as [`dead_reckon`]).
+pub fn pass_with_poses(
+    rows: &dyn Rows,
+    visit: &mut dyn FnMut(usize, &Row, &Pose) -> Result<(), Error>,
+) -> Result<(), Error> {
+    let mut pose = Pose {
+        position: Vector2::zeros(),
+        heading: 0.0,
+    };
+    pass_with_next(rows, &mut |k, row, next| {
+        visit(k, row, &pose)?;
+        if let Some(next) = next {
+            pose = unicycle_step(&pose, row.v, row.omega, next - row.t);
+        }
+        Ok(())
+    })
+}
+
+impl PathSummary {
+    /// The path of a record, in one pass.
+    pub fn of(rows: &dyn Rows) -> Result<Self, Error> {
+        let stride = rows.rows().div_ceil(PATH_POINTS).max(1);
+        let mut summary = Self {
+            lo: Vector2::repeat(f64::INFINITY),
+            hi: Vector2::repeat(f64::NEG_INFINITY),
+            points: Vec::with_capacity(PATH_POINTS + 1),
+            last: Pose {
+                position: Vector2::zeros(),
+                heading: 0.0,
+            },
+        };
+        pass_with_poses(rows, &mut |k, _, pose| {
+            summary.lo = summary.lo.inf(&pose.position);
+            summary.hi = summary.hi.sup(&pose.position);
+            if k % stride == 0 {
+                summary.points.push(pose.position);
+            }
+            summary.last = *pose;
+            Ok(())
+        })?;
+        Ok(summary)
+    }
 }

@@ -6,6 +6,7 @@
 use crate::experiment::Experiment;
 use crate::run::{StepRecord, position_error, state_error};
 use crate::scene::SceneKind;
+use std::io::Write;
 
 /// A CSV text under construction, one finite number or empty cell at a time.
 struct CsvText {
@@ -61,6 +62,28 @@ pub fn estimates_columns(names: &[&str], receivers: usize, with_truth: bool) -> 
     columns
 }
 
+/// Appends one row of `estimates.csv` for `r` to `csv`.
+fn estimate_row(csv: &mut CsvText, scene: SceneKind, n: usize, receivers: usize, r: &StepRecord) {
+    csv.cell(r.t, true);
+    csv.cells(
+        r.state[..n]
+            .iter()
+            .chain(&r.sd[..n])
+            .chain(&r.predicted[..receivers]),
+    );
+    match r.nis {
+        Some(nis) => csv.cell(nis, false),
+        None => csv.empty_cell(),
+    }
+    if let Some(truth) = &r.truth {
+        for (i, (estimate, true_value)) in r.state[..n].iter().zip(&truth[..n]).enumerate() {
+            csv.cell(state_error(scene, i, *estimate, *true_value), false);
+        }
+        csv.cell(position_error(scene, &r.state[..n], &truth[..n]), false);
+    }
+    csv.end_row();
+}
+
 /// The text of `estimates.csv` for the records of a run.
 pub fn estimates_csv(
     scene: SceneKind,
@@ -75,26 +98,65 @@ pub fn estimates_csv(
         records.len(),
     );
     for r in records {
-        csv.cell(r.t, true);
-        csv.cells(
-            r.state[..n]
-                .iter()
-                .chain(&r.sd[..n])
-                .chain(&r.predicted[..receivers]),
-        );
-        match r.nis {
-            Some(nis) => csv.cell(nis, false),
-            None => csv.empty_cell(),
-        }
-        if let Some(truth) = &r.truth {
-            for (i, (estimate, true_value)) in r.state[..n].iter().zip(&truth[..n]).enumerate() {
-                csv.cell(state_error(scene, i, *estimate, *true_value), false);
-            }
-            csv.cell(position_error(scene, &r.state[..n], &truth[..n]), false);
-        }
-        csv.end_row();
+        estimate_row(&mut csv, scene, n, receivers, r);
     }
     csv.text
+}
+
+/// `estimates.csv` (or `smoothed.csv`, `refined.csv`) written row by row as the estimator
+/// makes them: the same bytes as [`estimates_csv`], in bounded memory.
+pub struct EstimatesWriter<W: Write> {
+    out: W,
+    scene: SceneKind,
+    names: Vec<String>,
+    receivers: usize,
+    started: bool,
+    line: CsvText,
+}
+
+impl<W: Write> EstimatesWriter<W> {
+    /// A writer into `out` for a scene's state `names` and m receivers; the header is written
+    /// with the first row (its truth columns follow that row's).
+    pub fn new(out: W, scene: SceneKind, names: &[&str], receivers: usize) -> Self {
+        Self {
+            out,
+            scene,
+            names: names.iter().map(|s| s.to_string()).collect(),
+            receivers,
+            started: false,
+            line: CsvText {
+                text: String::with_capacity(1024),
+                number: ryu::Buffer::new(),
+            },
+        }
+    }
+
+    /// Writes the row of `r`.
+    pub fn push(&mut self, r: &StepRecord) -> std::io::Result<()> {
+        self.line.text.clear();
+        if !self.started {
+            let names: Vec<&str> = self.names.iter().map(String::as_str).collect();
+            self.line
+                .text
+                .push_str(&estimates_columns(&names, self.receivers, r.truth.is_some()).join(","));
+            self.line.text.push('\n');
+            self.started = true;
+        }
+        estimate_row(
+            &mut self.line,
+            self.scene,
+            self.names.len(),
+            self.receivers,
+            r,
+        );
+        self.out.write_all(self.line.text.as_bytes())
+    }
+
+    /// Flushes and returns the output.
+    pub fn finish(mut self) -> std::io::Result<W> {
+        self.out.flush()?;
+        Ok(self.out)
+    }
 }
 
 /// The text of an input CSV for an experiment, with its truth columns.

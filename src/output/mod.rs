@@ -10,5 +10,5 @@ pub mod recording;
 pub mod summary;
 
 pub use atomic::StagedFiles;
-pub use csv_files::{estimates_csv, experiment_csv};
+pub use csv_files::{EstimatesWriter, estimates_csv, experiment_csv};
 pub use summary::Summary;
