@@ -130,6 +130,7 @@ fn run(args: RunArgs) -> Result<i32, Error> {
             refine: args.refine,
             recording: !args.no_recording,
             plots: args.plots,
+            progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
         })
         .collect();
     reject_shared_outputs(&requests)?;

@@ -305,12 +305,12 @@ pub trait Rows: Sync {
     fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error>;
 }
 
+/// What [`pass_with_next`] calls for each row: its index, the row and the next row's time.
+pub type StepVisit<'a> = dyn FnMut(usize, &Row, Option<f64>) -> Result<(), Error> + 'a;
+
 /// Calls `visit(k, row, t_{k+1})` for every row in order, with the next row's time (`None` for
 /// the last row): what a filter step needs to predict to the next row.
-pub fn pass_with_next(
-    rows: &dyn Rows,
-    visit: &mut dyn FnMut(usize, &Row, Option<f64>) -> Result<(), Error>,
-) -> Result<(), Error> {
+pub fn pass_with_next(rows: &dyn Rows, visit: &mut StepVisit<'_>) -> Result<(), Error> {
     let mut pending: Option<(usize, Row)> = None;
     rows.pass(&mut |k, row| {
         if let Some((j, previous)) = pending.take() {
@@ -638,6 +638,17 @@ impl CsvSource {
         receivers: usize,
         states: &'static [&'static str],
     ) -> Result<Self, InputError> {
+        Self::open_counted(path, receivers, states, Default::default())
+    }
+
+    /// [`CsvSource::open`], counting the rows every pass reads (this first one included) into
+    /// `progress`.
+    pub fn open_counted(
+        path: &Path,
+        receivers: usize,
+        states: &'static [&'static str],
+        progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    ) -> Result<Self, InputError> {
         let mut source = Self {
             path: path.to_path_buf(),
             receivers,
@@ -648,7 +659,7 @@ impl CsvSource {
             missing_cells: 0,
             has_truth: false,
             ignored: Vec::new(),
-            progress: Default::default(),
+            progress,
         };
         let (mut measured, mut partial, mut cells) = (0, 0, 0);
         let (rows, layout) = source

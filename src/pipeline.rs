@@ -3,13 +3,17 @@
 //! folder, all renamed into place only once every part has succeeded.
 
 use crate::error::{Error, InputError, Location};
-use crate::experiment::{Experiment, read_experiment};
-use crate::output::summary::{RunSummary, run_summary};
-use crate::output::{StagedFiles, Summary, estimates_csv, plots, recording};
+use crate::experiment::{CsvSource, Experiment, Rows, read_experiment};
+use crate::output::stream::{StreamSink, summaries_of};
+use crate::output::summary::{RunSummary, SummaryBuilder, run_summary_of};
+use crate::output::{StagedFiles, Summary, plots, recording};
 use crate::provenance::Provenance;
-use crate::run::{Estimator, RunOptions, RunOutput, run};
-use crate::scenario::Scenario;
+use crate::run::{Estimator, RunOptions, RunOutput, run_into};
+use crate::scenario::{Scenario, Search};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 /// What to run and where to write it.
@@ -31,6 +35,8 @@ pub struct RunRequest {
     pub recording: bool,
     /// Write SVG figures.
     pub plots: bool,
+    /// Draw a progress bar on stderr (a terminal) for a run that takes over a second.
+    pub progress: bool,
 }
 
 /// What a run wrote.
@@ -90,8 +96,12 @@ pub fn load_experiment(scenario: &Scenario, data: Option<&Path>) -> Result<Exper
     )
 }
 
-/// Runs one scenario end to end. Both cores work: the recording file is opened while the CSV is
-/// read and the filter runs, and the text outputs are formatted while the recording is encoded.
+/// Runs one scenario end to end, streaming: the CSV is checked in one pass and read again by
+/// each estimator's pass (the bank's, the filter's), each output row is written as it is made,
+/// and only a thinned display copy is kept for the recording and the figures, so that memory
+/// stays bounded whatever the record's length. With `--smooth` or `--refine` the record is held
+/// in memory (the backward pass and the fit need every row) but the outputs still stream. The
+/// recording file is opened and the inputs hashed on other threads while the estimators run.
 pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let started = Instant::now();
     let scenario = Scenario::load(&request.scenario, &request.overrides)?;
@@ -99,60 +109,115 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&scenario.path));
+    let data = data_path(&scenario, request.data.as_deref())?;
+    let progress = Progress::start(request.progress, &scenario.path);
+    let result = (|| {
+        let source = CsvSource::open_counted(
+            &data,
+            scenario.receivers(),
+            scenario.state_names(),
+            progress.counter(),
+        )?;
+        let memory = match request.smooth || request.refine {
+            true => Some(source.load()?),
+            false => None,
+        };
+        let passes = match scenario.filter.search {
+            Search::Off => 1,
+            Search::Bank { .. } => 4,
+        } + u64::from(memory.is_some());
+        progress.expect(source.rows() as u64 * (passes + 1));
+        execute_streamed(
+            request,
+            &scenario,
+            &out_dir,
+            &data,
+            &source,
+            memory.as_ref(),
+            started,
+        )
+    })();
+    progress.finish();
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn execute_streamed(
+    request: &RunRequest,
+    scenario: &Scenario,
+    out_dir: &Path,
+    data: &Path,
+    source: &CsvSource,
+    memory: Option<&Experiment>,
+    started: Instant,
+) -> Result<RunReport, Error> {
     let mut staged = StagedFiles::new();
     let recording_file = match request.recording {
         true => Some(staged.temporary_for(&out_dir.join("recording.rrd"))?),
         false => None,
     };
-    let (experiment, output, (summaries, provenance)) =
-        std::thread::scope(|scope| -> Result<_, Error> {
-            let opening = recording_file
-                .as_deref()
-                .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
-            // The scenario's and the CSV's SHA-256, made while the CSV is read and filtered.
-            let hashing = scope.spawn(|| {
-                let data = data_path(&scenario, request.data.as_deref())?;
-                Provenance::of(&scenario, Some(&data), &request.overrides)
-            });
-            let experiment = load_experiment(&scenario, request.data.as_deref())?;
-            let output = run(
-                &scenario,
-                &experiment,
-                RunOptions {
-                    smooth: request.smooth,
-                    refine: request.refine,
-                },
-            )?;
-            let stream = opening
-                .map(|handle| {
-                    handle.join().unwrap_or_else(|_| {
-                        Err(Error::Output(
-                            "recording: the recording thread failed".into(),
-                        ))
-                    })
+    let (output, summaries, provenance) = std::thread::scope(|scope| -> Result<_, Error> {
+        let opening = recording_file
+            .as_deref()
+            .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
+        // The scenario's and the CSV's SHA-256, made while the estimators run.
+        let hashing = scope.spawn(|| Provenance::of(scenario, Some(data), &request.overrides));
+        let mut sink = StreamSink::new(
+            out_dir,
+            &mut staged,
+            scenario.scene,
+            scenario.state_names(),
+            scenario.receivers(),
+            source.rows(),
+        );
+        let rows: &dyn Rows = match memory {
+            Some(experiment) => experiment,
+            None => source,
+        };
+        let mut output = run_into(
+            scenario,
+            rows,
+            memory,
+            RunOptions {
+                smooth: request.smooth,
+                refine: request.refine,
+            },
+            &mut sink,
+        )?;
+        let streamed = sink.finish()?;
+        output.tables = streamed.tables;
+        output.display_poses = Some(streamed.poses);
+        let stream = opening
+            .map(|handle| {
+                handle.join().unwrap_or_else(|_| {
+                    Err(Error::Output(
+                        "recording: the recording thread failed".into(),
+                    ))
                 })
-                .transpose()?;
-            let provenance = hashing.join().unwrap_or_else(|_| {
-                Err(InputError::at(
-                    Location::WholeFile(scenario.path.clone()),
-                    "the hashing thread failed",
-                ))
-            })?;
-            let summaries = write_outputs(
-                &output,
-                &out_dir,
-                request,
-                stream,
-                &mut staged,
-                started,
-                &provenance,
-            )?;
-            Ok((experiment, output, (summaries, provenance)))
+            })
+            .transpose()?;
+        let provenance = hashing.join().unwrap_or_else(|_| {
+            Err(InputError::at(
+                Location::WholeFile(scenario.path.clone()),
+                "the hashing thread failed",
+            ))
         })?;
+        let summaries = write_outputs(
+            &output,
+            &streamed.summaries,
+            out_dir,
+            request,
+            stream,
+            &mut staged,
+            started,
+            &provenance,
+        )?;
+        Ok((output, summaries, provenance))
+    })?;
     staged.commit()?;
     Ok(RunReport {
-        scenario,
-        out_dir,
+        scenario: scenario.clone(),
+        out_dir: out_dir.to_path_buf(),
         smoothed_summary: summaries.of(Estimator::Smoother).cloned(),
         refined_summary: summaries.of(Estimator::Refinement).cloned(),
         crlb_position: output.crlb.as_ref().map(|c| c.position),
@@ -160,48 +225,21 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         ambiguous: output.search.as_ref().is_some_and(|s| s.ambiguous),
         hypotheses: output.search.as_ref().map_or(0, |s| s.hypotheses.len()),
         summary: summaries.filter,
-        ignored_columns: experiment.ignored.clone(),
+        ignored_columns: source.ignored.clone(),
         repairs: output.repairs,
         missing: output.missing,
         provenance,
     })
 }
 
-/// The text outputs of a run: a CSV per estimate table that has one (`estimates.csv`,
-/// `smoothed.csv`, `refined.csv`) and the figures, as (path, text).
-fn text_outputs(
-    output: &RunOutput,
-    out_dir: &Path,
-    request: &RunRequest,
-) -> Result<Vec<(PathBuf, String)>, Error> {
-    let names = output.state_names;
-    let mut files: Vec<(PathBuf, String)> = output
-        .tables
-        .iter()
-        .filter_map(|table| {
-            table.estimator.file().map(|file| {
-                (
-                    out_dir.join(file),
-                    estimates_csv(output.scene, names, output.receivers, &table.records),
-                )
-            })
-        })
-        .collect();
-    if request.plots {
-        files.extend(
-            plots::figures(output)?
-                .into_iter()
-                .map(|(name, svg)| (out_dir.join(name), svg)),
-        );
-    }
-    Ok(files)
-}
-
-/// Writes every output of a run into `out_dir` as staged files (committed by the caller): the
-/// recording into `stream` (if any) on this thread, the text outputs on another, then
-/// `summary.json` with the run time so far and the run's `provenance`. Returns the summaries.
+/// Writes the outputs of a run that are made at its end into `out_dir` as staged files
+/// (committed by the caller): the recording into `stream` (if any) on this thread, the figures
+/// on another, then `summary.json` (from the full-rate tables' `summaries`) with the run time
+/// so far and the run's `provenance`. Returns the summaries.
+#[allow(clippy::too_many_arguments)]
 pub fn write_outputs(
     output: &RunOutput,
+    summaries: &[(Estimator, SummaryBuilder)],
     out_dir: &Path,
     request: &RunRequest,
     stream: Option<rerun::RecordingStream>,
@@ -210,19 +248,30 @@ pub fn write_outputs(
     provenance: &Provenance,
 ) -> Result<RunSummary, Error> {
     let files = std::thread::scope(|scope| -> Result<_, Error> {
-        let texts = scope.spawn(|| text_outputs(output, out_dir, request));
+        let figures = scope.spawn(|| -> Result<Vec<(PathBuf, String)>, Error> {
+            if !request.plots {
+                return Ok(Vec::new());
+            }
+            Ok(plots::figures(output)?
+                .into_iter()
+                .map(|(name, svg)| (out_dir.join(name), svg))
+                .collect())
+        });
         if let Some(stream) = stream {
             recording::log_provenance(&stream, &provenance.to_markdown())?;
             recording::finish_recording(stream, output)?;
         }
-        texts
+        figures
             .join()
             .unwrap_or_else(|_| Err(Error::Output("the output thread failed".into())))
     })?;
     for (path, text) in files {
         staged.write(&path, text.as_bytes())?;
     }
-    let mut summary = run_summary(output, started.elapsed().as_secs_f64());
+    let mut summary = run_summary_of(
+        output,
+        summaries_of(output, summaries, started.elapsed().as_secs_f64()),
+    );
     if let Some(object) = summary.json.as_object_mut() {
         object.insert("provenance".into(), provenance.to_json());
     }
@@ -230,4 +279,80 @@ pub fn write_outputs(
         .map_err(|e| Error::Output(format!("summary.json: {e}")))?;
     staged.write(&out_dir.join("summary.json"), text.as_bytes())?;
     Ok(summary)
+}
+
+/// The progress bar of a run on a terminal: drawn on stderr once the run has taken a second,
+/// from the rows its passes have read; nothing on a pipe.
+struct Progress {
+    counter: Arc<AtomicU64>,
+    total: Arc<AtomicU64>,
+    done: Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// The bars of the runs in progress, drawn together.
+fn bars() -> &'static MultiProgress {
+    static BARS: OnceLock<MultiProgress> = OnceLock::new();
+    BARS.get_or_init(MultiProgress::new)
+}
+
+impl Progress {
+    fn start(terminal: bool, scenario: &Path) -> Self {
+        let counter = Arc::new(AtomicU64::new(0));
+        let total = Arc::new(AtomicU64::new(0));
+        let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let thread = terminal.then(|| {
+            let (counter, total, done) = (counter.clone(), total.clone(), done.clone());
+            let name = crate::scenario::stem_of(scenario);
+            std::thread::spawn(move || {
+                let begun = Instant::now();
+                let mut bar: Option<ProgressBar> = None;
+                while !done.load(Ordering::Relaxed) {
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                    if begun.elapsed().as_secs_f64() < 1.0 {
+                        continue;
+                    }
+                    let bar = bar.get_or_insert_with(|| {
+                        let bar = bars().add(ProgressBar::new(0));
+                        bar.set_style(
+                            ProgressStyle::with_template(
+                                "{prefix} [{bar:40}] {percent:>3}% rows read {human_pos}/{human_len}, {eta} left",
+                            )
+                            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+                        );
+                        bar.set_prefix(name.clone());
+                        bar
+                    });
+                    let total = total.load(Ordering::Relaxed);
+                    let read = counter.load(Ordering::Relaxed);
+                    bar.set_length(total.max(read));
+                    bar.set_position(read);
+                }
+                if let Some(bar) = bar {
+                    bar.finish_and_clear();
+                }
+            })
+        });
+        Self {
+            counter,
+            total,
+            done,
+            thread,
+        }
+    }
+
+    fn counter(&self) -> Arc<AtomicU64> {
+        self.counter.clone()
+    }
+
+    fn expect(&self, rows: u64) {
+        self.total.store(rows, Ordering::Relaxed);
+    }
+
+    fn finish(mut self) {
+        self.done.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
 }

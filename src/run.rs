@@ -783,12 +783,11 @@ fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         None => ("estimate", fit.x0),
     };
     let bound = refine::cramer_rao(system, record, &x0).map_err(RefineFailure::Fit)?;
-    for k in 0..experiment.rows() {
-        let pose = &record.poses[k];
+    for (k, (pose, filtered)) in record.poses.iter().zip(filtered).enumerate() {
         let x = system.transport(&fit.x0, pose);
         let p = refine::covariance_at(system, &fit.x0, &fit.covariance, pose);
         let row = experiment.row(k);
-        let (h, nis) = residual(system, &row, &record.inv_sd, &x, filtered[k].as_slice());
+        let (h, nis) = residual(system, &row, &record.inv_sd, &x, filtered.as_slice());
         sink.record(
             Estimator::Refinement,
             &record_of(system, &row, &x, &p, &h, nis),

@@ -127,7 +127,10 @@ pub fn world_poses(output: &RunOutput, truth: bool) -> Vec<Pose> {
                 })
             })
             .collect(),
-        SceneKind::Sphere | SceneKind::Cube => dead_reckoned_poses(&output.filter().records),
+        SceneKind::Sphere | SceneKind::Cube => output
+            .display_poses
+            .clone()
+            .unwrap_or_else(|| dead_reckoned_poses(&output.filter().records)),
     }
 }
 

@@ -7,6 +7,7 @@ pub mod csv_files;
 pub mod drawing;
 pub mod plots;
 pub mod recording;
+pub mod stream;
 pub mod summary;
 
 pub use atomic::StagedFiles;

@@ -3,7 +3,8 @@
 //! `position_error_final`, `position_error_mean`; a cube adds `a_over_side`.
 
 use super::drawing::chi_square_95;
-use crate::run::{Estimator, RunOutput, StepRecord, position_error, state_error};
+use crate::run::{Estimator, MAX_STATES, RunOutput, StepRecord, position_error, state_error};
+use crate::scene::SceneKind;
 use serde_json::{Map, Value, json};
 
 /// The figures of a run, as reported in `summary.json` and in sweep tables.
@@ -57,49 +58,11 @@ impl Consistency {
     /// The figures of `records` for m receivers and n states. A row's NIS is judged against
     /// χ² with as many degrees of freedom as it had receivers present (m for a whole row).
     pub fn of(records: &[StepRecord], m: usize, n: usize) -> Self {
-        let nis_bounds: Vec<(f64, f64)> = (0..=m).map(|dof| chi_square_95(dof.max(1))).collect();
-        let (nees_lo, nees_hi) = chi_square_95(n);
-        // (value, lower, upper) triples → (mean, fraction outside).
-        let stats = |values: Vec<(f64, f64, f64)>| {
-            if values.is_empty() {
-                return None;
-            }
-            let count = values.len() as f64;
-            let outside = values.iter().filter(|(v, lo, hi)| v < lo || v > hi).count() as f64;
-            Some((
-                values.iter().map(|v| v.0).sum::<f64>() / count,
-                outside / count,
-            ))
-        };
-        let nis_of = |rows: &[StepRecord]| {
-            stats(
-                rows.iter()
-                    .filter_map(|r| {
-                        let (lo, hi) = nis_bounds[(r.present as usize).min(m)];
-                        r.nis.map(|v| (v, lo, hi))
-                    })
-                    .collect(),
-            )
-        };
-        let nees_of = |rows: &[StepRecord]| {
-            stats(
-                rows.iter()
-                    .filter_map(|r| r.nees.map(|v| (v, nees_lo, nees_hi)))
-                    .collect(),
-            )
-        };
-        let settled = &records[records.len() / 2..];
-        let (nis, nees) = (nis_of(records), nees_of(records));
-        let (settled_nis, settled_nees) = (nis_of(settled), nees_of(settled));
-        Self {
-            nis_mean: nis.map_or(0.0, |v| v.0),
-            nis_outside95: nis.map_or(0.0, |v| v.1),
-            nees_mean: nees.map(|v| v.0),
-            nees_outside95: nees.map(|v| v.1),
-            settled_nis_mean: settled_nis.map_or(0.0, |v| v.0),
-            settled_nis_outside95: settled_nis.map_or(0.0, |v| v.1),
-            settled_nees_mean: settled_nees.map(|v| v.0),
+        let mut tally = ConsistencyTally::new(m, n, records.len());
+        for r in records {
+            tally.push(r);
         }
+        tally.finish()
     }
 
     /// What is wrong with the uncertainty of `estimator`, and what to change, if anything is.
@@ -171,6 +134,196 @@ impl Consistency {
     }
 }
 
+/// Running sums of (value, inside the 95 % bounds) pairs.
+#[derive(Debug, Clone, Copy, Default)]
+struct Tally {
+    sum: f64,
+    count: usize,
+    outside: usize,
+}
+
+impl Tally {
+    fn add(&mut self, value: f64, (lo, hi): (f64, f64)) {
+        self.sum += value;
+        self.count += 1;
+        if value < lo || value > hi {
+            self.outside += 1;
+        }
+    }
+
+    /// (mean, fraction outside), if any value came.
+    fn figures(&self) -> Option<(f64, f64)> {
+        (self.count > 0).then(|| {
+            let count = self.count as f64;
+            (self.sum / count, self.outside as f64 / count)
+        })
+    }
+}
+
+/// [`Consistency`] gathered one record at a time, for a table of a known number of rows (its
+/// second half is the settled part).
+#[derive(Debug, Clone)]
+pub struct ConsistencyTally {
+    m: usize,
+    nis_bounds: Vec<(f64, f64)>,
+    nees_bounds: (f64, f64),
+    settled_from: usize,
+    index: usize,
+    nis: Tally,
+    nees: Tally,
+    settled_nis: Tally,
+    settled_nees: Tally,
+}
+
+impl ConsistencyTally {
+    /// For m receivers, n states and a table of `rows` rows.
+    pub fn new(m: usize, n: usize, rows: usize) -> Self {
+        Self {
+            m,
+            nis_bounds: (0..=m).map(|dof| chi_square_95(dof.max(1))).collect(),
+            nees_bounds: chi_square_95(n),
+            settled_from: rows / 2,
+            index: 0,
+            nis: Tally::default(),
+            nees: Tally::default(),
+            settled_nis: Tally::default(),
+            settled_nees: Tally::default(),
+        }
+    }
+
+    /// Takes the next row's record.
+    pub fn push(&mut self, r: &StepRecord) {
+        let settled = self.index >= self.settled_from;
+        if let Some(v) = r.nis {
+            let bounds = self.nis_bounds[(r.present as usize).min(self.m)];
+            self.nis.add(v, bounds);
+            if settled {
+                self.settled_nis.add(v, bounds);
+            }
+        }
+        if let Some(v) = r.nees {
+            self.nees.add(v, self.nees_bounds);
+            if settled {
+                self.settled_nees.add(v, self.nees_bounds);
+            }
+        }
+        self.index += 1;
+    }
+
+    /// The figures.
+    pub fn finish(&self) -> Consistency {
+        let (nis, nees) = (self.nis.figures(), self.nees.figures());
+        let (settled_nis, settled_nees) = (self.settled_nis.figures(), self.settled_nees.figures());
+        Consistency {
+            nis_mean: nis.map_or(0.0, |v| v.0),
+            nis_outside95: nis.map_or(0.0, |v| v.1),
+            nees_mean: nees.map(|v| v.0),
+            nees_outside95: nees.map(|v| v.1),
+            settled_nis_mean: settled_nis.map_or(0.0, |v| v.0),
+            settled_nis_outside95: settled_nis.map_or(0.0, |v| v.1),
+            settled_nees_mean: settled_nees.map(|v| v.0),
+        }
+    }
+}
+
+/// A [`Summary`] gathered one record at a time, in bounded memory: what a streamed run keeps
+/// per estimate table instead of its rows.
+#[derive(Debug, Clone)]
+pub struct SummaryBuilder {
+    scene: SceneKind,
+    n: usize,
+    rows: usize,
+    last: Option<StepRecord>,
+    nis_sum: f64,
+    nis_count: usize,
+    squares: [f64; MAX_STATES],
+    position_sum: f64,
+    consistency: ConsistencyTally,
+}
+
+impl SummaryBuilder {
+    /// For a table of `rows` rows of `output`'s scene.
+    pub fn new(output: &RunOutput, rows: usize) -> Self {
+        Self::for_table(output.scene, output.states(), output.receivers, rows)
+    }
+
+    /// For a table of `rows` rows of a scene with n states and m receivers.
+    pub fn for_table(scene: SceneKind, n: usize, m: usize, rows: usize) -> Self {
+        Self {
+            scene,
+            n,
+            rows,
+            last: None,
+            nis_sum: 0.0,
+            nis_count: 0,
+            squares: [0.0; MAX_STATES],
+            position_sum: 0.0,
+            consistency: ConsistencyTally::new(m, n, rows),
+        }
+    }
+
+    /// Takes the next row's record.
+    pub fn push(&mut self, r: &StepRecord) {
+        let n = self.n;
+        if let Some(v) = r.nis {
+            self.nis_sum += v;
+            self.nis_count += 1;
+        }
+        if let Some(truth) = &r.truth {
+            for (i, s) in self.squares[..n].iter_mut().enumerate() {
+                *s += state_error(self.scene, i, r.state[i], truth[i]).powi(2);
+            }
+            self.position_sum += position_error(self.scene, &r.state[..n], &truth[..n]);
+        }
+        self.consistency.push(r);
+        self.last = Some(*r);
+    }
+
+    /// The summary; `runtime_s` is the whole run's wall time.
+    pub fn finish(&self, output: &RunOutput, runtime_s: f64) -> Summary {
+        let n = self.n;
+        let scene = self.scene;
+        let last = self.last;
+        let final_state = last.map_or_else(Vec::new, |r| r.state[..n].to_vec());
+        let nis_mean = if self.nis_count == 0 {
+            0.0
+        } else {
+            self.nis_sum / self.nis_count as f64
+        };
+        let count = self.rows.max(1) as f64;
+        let truth = last
+            .and_then(|l| l.truth.map(|t| (l, t)))
+            .map(|(last, final_truth)| TruthSummary {
+                final_error: (0..n)
+                    .map(|i| state_error(scene, i, last.state[i], final_truth[i]))
+                    .collect(),
+                rmse: self.squares[..n]
+                    .iter()
+                    .map(|s| (s / count).sqrt())
+                    .collect(),
+                position_error_final: position_error(scene, &last.state[..n], &final_truth[..n]),
+                position_error_mean: self.position_sum / count,
+            });
+        let a_index = scene.sphere_offset() + 2;
+        Summary {
+            scene: scene.name(),
+            names: output.state_names.to_vec(),
+            steps: self.rows,
+            final_sd: last.map_or_else(Vec::new, |r| r.sd[..n].to_vec()),
+            a_over_side: output
+                .side
+                .zip(last)
+                .map(|(side, r)| r.state[a_index] / side),
+            final_state,
+            nis_mean,
+            projections: output.projections,
+            runtime_s,
+            truth,
+            consistency: self.consistency.finish(),
+        }
+    }
+}
+
 /// Accuracy against the truth columns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TruthSummary {
@@ -187,57 +340,11 @@ pub struct TruthSummary {
 impl Summary {
     /// Summarises `records` of `output`; `runtime_s` is the whole run's wall time.
     pub fn of(output: &RunOutput, records: &[StepRecord], runtime_s: f64) -> Self {
-        let n = output.states();
-        let last = records.last().copied();
-        let final_state = last.map_or_else(Vec::new, |r| r.state[..n].to_vec());
-        let nis: Vec<f64> = records.iter().filter_map(|r| r.nis).collect();
-        let nis_mean = if nis.is_empty() {
-            0.0
-        } else {
-            nis.iter().sum::<f64>() / nis.len() as f64
-        };
-        let truth = last.and_then(|l| l.truth).map(|final_truth| {
-            let mut squares = vec![0.0; n];
-            let mut position_sum = 0.0;
-            for r in records {
-                let Some(truth) = &r.truth else { continue };
-                for (i, s) in squares.iter_mut().enumerate() {
-                    *s += state_error(output.scene, i, r.state[i], truth[i]).powi(2);
-                }
-                position_sum += position_error(output.scene, &r.state[..n], &truth[..n]);
-            }
-            let count = records.len().max(1) as f64;
-            let last = last.expect("records is not empty");
-            TruthSummary {
-                final_error: (0..n)
-                    .map(|i| state_error(output.scene, i, last.state[i], final_truth[i]))
-                    .collect(),
-                rmse: squares.iter().map(|s| (s / count).sqrt()).collect(),
-                position_error_final: position_error(
-                    output.scene,
-                    &last.state[..n],
-                    &final_truth[..n],
-                ),
-                position_error_mean: position_sum / count,
-            }
-        });
-        let a_index = output.scene.sphere_offset() + 2;
-        Self {
-            scene: output.scene.name(),
-            names: output.state_names.to_vec(),
-            steps: records.len(),
-            final_sd: last.map_or_else(Vec::new, |r| r.sd[..n].to_vec()),
-            a_over_side: output
-                .side
-                .zip(last)
-                .map(|(side, r)| r.state[a_index] / side),
-            final_state,
-            nis_mean,
-            projections: output.projections,
-            runtime_s,
-            truth,
-            consistency: Consistency::of(records, output.receivers, n),
+        let mut builder = SummaryBuilder::new(output, records.len());
+        for r in records {
+            builder.push(r);
         }
+        builder.finish(output, runtime_s)
     }
 
     /// Steps per second of wall time.
@@ -318,9 +425,25 @@ impl RunSummary {
 /// full-rate estimator (`smoothed`, `refined`), the refinement's fit, the Cramér–Rao bound, the
 /// bank's hypotheses and verdict, and every warning.
 pub fn run_summary(output: &RunOutput, runtime_s: f64) -> RunSummary {
+    let summaries = output
+        .tables
+        .iter()
+        .filter(|t| t.estimator.dense())
+        .map(|t| (t.estimator, Summary::of(output, &t.records, runtime_s)))
+        .collect();
+    run_summary_of(output, summaries)
+}
+
+/// [`run_summary`] from the summaries of the full-rate tables, the filter's first (as a streamed
+/// run gathers them with [`SummaryBuilder`]s, its tables being display copies).
+pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) -> RunSummary {
     let n = output.states();
     let m = output.receivers;
-    let filter = Summary::of(output, &output.filter().records, runtime_s);
+    let mut summaries = summaries.into_iter();
+    let filter = summaries
+        .next()
+        .map(|(_, s)| s)
+        .expect("a run has the filter's table");
     let mut warnings = filter.consistency.warnings(Estimator::Filter, m, n);
     let mut json = filter.to_json();
     let mut others = Vec::new();
@@ -333,15 +456,12 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> RunSummary {
         };
     };
     let states = |values: &[f64]| filter.table(values);
-    for table in output.tables.iter().skip(1).filter(|t| t.estimator.dense()) {
-        let summary = Summary::of(output, &table.records, runtime_s);
-        warnings.extend(summary.consistency.warnings(table.estimator, m, n));
+    for (estimator, summary) in summaries {
+        warnings.extend(summary.consistency.warnings(estimator, m, n));
         let mut block = summary.to_json();
-        if let (Some(block), Estimator::Refinement, Some(fit)) = (
-            block.as_object_mut(),
-            table.estimator,
-            output.refinement.as_ref(),
-        ) {
+        if let (Some(block), Estimator::Refinement, Some(fit)) =
+            (block.as_object_mut(), estimator, output.refinement.as_ref())
+        {
             for key in [
                 "scene",
                 "steps",
@@ -362,8 +482,8 @@ pub fn run_summary(output: &RunOutput, runtime_s: f64) -> RunSummary {
                 json!(summary.consistency.nis_mean),
             );
         }
-        object.insert(table.estimator.label(), block);
-        others.push((table.estimator, summary));
+        object.insert(estimator.label(), block);
+        others.push((estimator, summary));
     }
     if let Some(chi_index) = output.state_names.iter().position(|n| *n == "chi") {
         let chi = filter.final_state[chi_index];

@@ -1,0 +1,198 @@
+//! The sink of a streamed run: every record goes, as the estimators make it, to its CSV
+//! (`estimates.csv`, `smoothed.csv`, `refined.csv`, written row by row into staged files) and
+//! to its summary; a thinned display copy (at most [`DISPLAY_ROWS`] rows per table, with the
+//! sensor's exact pose at each) is all that is kept, for the recording and the figures.
+
+use super::StagedFiles;
+use super::csv_files::EstimatesWriter;
+use super::summary::{Summary, SummaryBuilder};
+use crate::error::Error;
+use crate::model::{Pose, unicycle_step};
+use crate::run::{EstimateTable, Estimator, RecordSink, RunOutput, StepRecord};
+use crate::scene::SceneKind;
+use nalgebra::Vector2;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Most rows of a table the recording and the figures show: a longer record is shown at every
+/// ⌈rows / DISPLAY_ROWS⌉-th row (and its last), its CSV keeping every row.
+pub const DISPLAY_ROWS: usize = 20_000;
+
+/// One full-rate table as it streams.
+struct Lane {
+    estimator: Estimator,
+    path: PathBuf,
+    writer: EstimatesWriter<BufWriter<File>>,
+    builder: SummaryBuilder,
+    display: Vec<StepRecord>,
+    rows: usize,
+}
+
+/// Writes a run's tables as they stream; see the module documentation.
+pub struct StreamSink<'a> {
+    out_dir: PathBuf,
+    staged: &'a mut StagedFiles,
+    scene: SceneKind,
+    names: &'static [&'static str],
+    receivers: usize,
+    rows: usize,
+    stride: usize,
+    lanes: Vec<Lane>,
+    hypotheses: Vec<EstimateTable>,
+    pose: Pose,
+    previous: Option<StepRecord>,
+    poses: Vec<Pose>,
+}
+
+/// What a streamed run kept: the display tables (dense ones thinned, the hypotheses' tracks
+/// whole), the sensor's pose at each display row, and the summary of every full-rate table.
+pub struct Streamed {
+    /// Display tables, the filter's first.
+    pub tables: Vec<EstimateTable>,
+    /// Dead-reckoned poses at the filter's display rows.
+    pub poses: Vec<Pose>,
+    /// Each full-rate table's summary, the filter's first.
+    pub summaries: Vec<(Estimator, SummaryBuilder)>,
+}
+
+impl<'a> StreamSink<'a> {
+    /// A sink writing into `out_dir` through `staged` for a record of `rows` rows.
+    pub fn new(
+        out_dir: &Path,
+        staged: &'a mut StagedFiles,
+        scene: SceneKind,
+        names: &'static [&'static str],
+        receivers: usize,
+        rows: usize,
+    ) -> Self {
+        Self {
+            out_dir: out_dir.to_path_buf(),
+            staged,
+            scene,
+            names,
+            receivers,
+            rows,
+            stride: rows.div_ceil(DISPLAY_ROWS).max(1),
+            lanes: Vec::new(),
+            hypotheses: Vec::new(),
+            pose: Pose {
+                position: Vector2::zeros(),
+                heading: 0.0,
+            },
+            previous: None,
+            poses: Vec::new(),
+        }
+    }
+
+    fn lane(&mut self, estimator: Estimator) -> Result<&mut Lane, Error> {
+        if let Some(i) = self.lanes.iter().position(|l| l.estimator == estimator) {
+            return Ok(&mut self.lanes[i]);
+        }
+        let file = estimator
+            .file()
+            .ok_or_else(|| Error::Output(format!("{} has no file", estimator.label())))?;
+        let target = self.out_dir.join(file);
+        let temporary = self.staged.temporary_for(&target)?;
+        let out = File::create(&temporary)
+            .map_err(|e| Error::Output(format!("{}: cannot write: {e}", target.display())))?;
+        self.lanes.push(Lane {
+            estimator,
+            path: target,
+            writer: EstimatesWriter::new(
+                BufWriter::with_capacity(1 << 16, out),
+                self.scene,
+                self.names,
+                self.receivers,
+            ),
+            builder: SummaryBuilder::for_table(
+                self.scene,
+                self.names.len(),
+                self.receivers,
+                self.rows,
+            ),
+            display: Vec::with_capacity(self.rows.min(DISPLAY_ROWS) + 1),
+            rows: 0,
+        });
+        Ok(self.lanes.last_mut().expect("just pushed"))
+    }
+
+    /// Flushes the CSVs and returns what was kept.
+    pub fn finish(self) -> Result<Streamed, Error> {
+        let mut tables = Vec::new();
+        let mut summaries = Vec::new();
+        for lane in self.lanes {
+            let path = lane.path;
+            lane.writer
+                .finish()
+                .map_err(|e| Error::Output(format!("{}: cannot write: {e}", path.display())))?;
+            tables.push(EstimateTable {
+                estimator: lane.estimator,
+                records: lane.display,
+            });
+            summaries.push((lane.estimator, lane.builder));
+        }
+        tables.extend(self.hypotheses);
+        Ok(Streamed {
+            tables,
+            poses: self.poses,
+            summaries,
+        })
+    }
+}
+
+impl RecordSink for StreamSink<'_> {
+    fn record(&mut self, estimator: Estimator, record: &StepRecord) -> Result<(), Error> {
+        if !estimator.dense() {
+            match self.hypotheses.last_mut() {
+                Some(table) if table.estimator == estimator => table.records.push(*record),
+                _ => self.hypotheses.push(EstimateTable {
+                    estimator,
+                    records: vec![*record],
+                }),
+            }
+            return Ok(());
+        }
+        let (stride, rows) = (self.stride, self.rows);
+        if estimator == Estimator::Filter {
+            // The sensor's pose, dead-reckoned over every row (as `dead_reckoned_poses`).
+            if let Some(previous) = self.previous {
+                self.pose = unicycle_step(
+                    &self.pose,
+                    previous.v,
+                    previous.omega,
+                    record.t - previous.t,
+                );
+            }
+            self.previous = Some(*record);
+        }
+        let pose = self.pose;
+        let lane = self.lane(estimator)?;
+        let k = lane.rows;
+        lane.writer
+            .push(record)
+            .map_err(|e| Error::Output(format!("{}: cannot write: {e}", lane.path.display())))?;
+        lane.builder.push(record);
+        let shown = k % stride == 0 || k + 1 == rows;
+        if shown {
+            lane.display.push(*record);
+        }
+        lane.rows += 1;
+        if shown && estimator == Estimator::Filter {
+            self.poses.push(pose);
+        }
+        Ok(())
+    }
+}
+
+/// The summaries of a streamed run, at `runtime_s`.
+pub fn summaries_of(
+    output: &RunOutput,
+    builders: &[(Estimator, SummaryBuilder)],
+    runtime_s: f64,
+) -> Vec<(Estimator, Summary)> {
+    builders
+        .iter()
+        .map(|(e, b)| (*e, b.finish(output, runtime_s)))
+        .collect()
+}
