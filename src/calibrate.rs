@@ -15,9 +15,8 @@
 
 use crate::error::{InputError, Location};
 use crate::experiment::Experiment;
-use crate::model::Corner;
+use crate::model::{Corner, World};
 use crate::scenario::Scenario;
-use crate::scene::SceneKind;
 use crate::world::dead_reckon;
 use nalgebra::{Rotation2, SVector};
 
@@ -100,23 +99,20 @@ fn calibrate_with<const M: usize>(
         .measurement_model::<M>()?
         .with_gains(SVector::repeat(1.0));
     let poses = dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
-    let walls = (scenario.scene == SceneKind::Corner).then(|| {
-        let w = &scenario.filter.initial;
-        (w[0], w[1], w[2])
-    });
+    let walls = scenario.scene.corner(&scenario.filter.initial);
     let mut zb = SVector::<f64, M>::zeros();
     let mut bb = SVector::<f64, M>::zeros();
     let mut pairs: Vec<(SVector<f64, M>, SVector<f64, M>)> = Vec::with_capacity(rows.len());
     for &k in &rows {
-        let corner = walls.map(|(dx, dy, theta_c)| {
-            let q = Rotation2::new(theta_c) * poses[k].position;
+        let corner = walls.map(|w| {
+            let q = Rotation2::new(w.theta_c) * poses[k].position;
             Corner {
-                dx: dx - q.x,
-                dy: dy - q.y,
-                theta_c: theta_c + poses[k].heading,
+                dx: w.dx - q.x,
+                dy: w.dy - q.y,
+                theta_c: w.theta_c + poses[k].heading,
             }
         });
-        let b = model.currents(None, corner.as_ref()).ok_or_else(|| {
+        let b = model.currents(&World::new(&[], corner)).ok_or_else(|| {
             refuse(
                 experiment,
                 format!(

@@ -163,14 +163,14 @@ impl Settings {
             StateValues(names.iter().copied().zip(values.iter().copied()).collect())
         };
         let f = &scenario.filter;
-        let o = scenario.scene.sphere_offset();
+        let object = scenario.scene.object_states();
         let initial = StateValues(
             names
                 .iter()
                 .copied()
                 .zip(f.initial.iter().copied())
                 .enumerate()
-                .filter(|(i, _)| f.object_initial || !(o..o + 3).contains(i))
+                .filter(|(i, _)| f.object_initial || !object.contains(i))
                 .map(|(_, pair)| pair)
                 .collect(),
         );

@@ -10,7 +10,7 @@ use crate::filter::{FilterError, Innovation, Prediction, SmootherStep, System, U
 use crate::model::wrap_angle;
 use crate::refine::{self, Record, center_covariance};
 use crate::scenario::{MAX_RECEIVERS, Scenario, Search};
-use crate::scene::{Control, CornerSystem, SceneKind, SphereSystem};
+use crate::scene::{Control, Scene};
 use crate::world::{StaticWorld, dead_reckon};
 use nalgebra::{SMatrix, SVector};
 use std::time::Instant;
@@ -198,7 +198,7 @@ impl MissingCounts {
 #[derive(Debug, Clone)]
 pub struct RunOutput {
     /// The scene.
-    pub scene: SceneKind,
+    pub scene: &'static Scene,
     /// State names in order.
     pub state_names: &'static [&'static str],
     /// Receiver count m.
@@ -277,20 +277,8 @@ fn run_with<const M: usize>(
     options: RunOptions,
 ) -> Result<RunOutput, Error> {
     let model = scenario.measurement_model::<M>()?;
-    match (scenario.scene, scenario.estimate_contrast) {
-        (SceneKind::Sphere | SceneKind::Cube, false) => {
-            reconstruct::<3, M, _>(&SphereSystem::new(model), scenario, experiment, options)
-        }
-        (SceneKind::Sphere | SceneKind::Cube, true) => {
-            reconstruct::<4, M, _>(&SphereSystem::new(model), scenario, experiment, options)
-        }
-        (SceneKind::Corner, false) => {
-            reconstruct::<6, M, _>(&CornerSystem::new(model), scenario, experiment, options)
-        }
-        (SceneKind::Corner, true) => {
-            reconstruct::<7, M, _>(&CornerSystem::new(model), scenario, experiment, options)
-        }
-    }
+    crate::with_system!(scenario.scene, model, N, system =>
+        reconstruct::<N, M, _>(&system, scenario, experiment, options))
 }
 
 fn fill<const N: usize>(target: &mut [f64; MAX_STATES], values: impl Iterator<Item = f64>) {
@@ -820,19 +808,12 @@ fn hypothesis_tables<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         .collect()
 }
 
-/// Estimate minus truth, angles wrapped to (−π, π].
-pub fn state_error(scene: SceneKind, index: usize, estimate: f64, truth: f64) -> f64 {
-    let e = estimate - truth;
-    if scene.is_angle(index) {
-        wrap_angle(e)
-    } else {
-        e
-    }
+/// Estimate minus truth, angles wrapped to (−π, π] ([`Scene::state_error`]).
+pub fn state_error(scene: &Scene, index: usize, estimate: f64, truth: f64) -> f64 {
+    scene.state_error(index, estimate, truth)
 }
 
-/// Distance between the estimated and the true object centres (m).
-pub fn position_error(scene: SceneKind, state: &[f64], truth: &[f64]) -> f64 {
-    let o = scene.sphere_offset();
-    let c = |s: &[f64]| nalgebra::Vector2::new(s[o] * s[o + 1].cos(), s[o] * s[o + 1].sin());
-    (c(state) - c(truth)).norm()
+/// Distance between the estimated and the true object centres (m) ([`Scene::position_error`]).
+pub fn position_error(scene: &Scene, state: &[f64], truth: &[f64]) -> f64 {
+    scene.position_error(state, truth)
 }

@@ -11,9 +11,8 @@
 
 use crate::error::{InputError, Location};
 use crate::experiment::Experiment;
-use crate::model::{Corner, Pose, Probe, Sphere, unicycle_step, wrap_angle};
+use crate::model::{Corner, Pose, Probe, World, unicycle_step, wrap_angle};
 use crate::scenario::{Scenario, SimulateSettings};
-use crate::scene::SceneKind;
 use nalgebra::Vector2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha20Rng;
@@ -65,31 +64,22 @@ fn simulate_with<const M: usize>(
     let total: f64 = settings.segments.iter().map(|s| s.duration).sum();
     let last_row = (total / settings.dt).round() as usize;
     let rows = last_row + 1;
-    let names = scenario.state_names();
-    let n = names.len();
-    let o = scenario.scene.sphere_offset();
+    let scene = scenario.scene;
+    let n = scene.len();
 
-    // The world frame: the corner frame for `corner` (sensor at its origin with heading θc),
-    // the sensor frame at t = 0 otherwise.
-    let (mut pose, corner_world) = match scenario.scene {
-        SceneKind::Corner => (
-            Pose {
-                position: Vector2::zeros(),
-                heading: truth[2],
-            },
-            Some((truth[0], truth[1])),
-        ),
-        SceneKind::Sphere | SceneKind::Cube => (
-            Pose {
-                position: Vector2::zeros(),
-                heading: 0.0,
-            },
-            None,
-        ),
+    // The world of the truth at t = 0, in the sensor frame then. The world frame: with walls,
+    // the corner frame (sensor at its origin with heading θc); the sensor frame at t = 0
+    // otherwise. The spheres and the walls stay fixed in it.
+    let start = scene.world(truth);
+    let mut pose = Pose {
+        position: Vector2::zeros(),
+        heading: start.corner.map_or(0.0, |c| c.theta_c),
     };
-    let sphere_sensor = Sphere::from_polar(truth[o], truth[o + 1], truth[o + 2]);
-    let sphere_world = pose.sensor_to_world(&sphere_sensor.center);
-    let radius = truth[o + 2];
+    let mut spheres_world = start;
+    for sphere in spheres_world.spheres_mut() {
+        sphere.center = pose.sensor_to_world(&sphere.center);
+    }
+    let walls_world = start.corner.map(|c| (c.dx, c.dy));
 
     let mut rng = noise_rng(seed);
     let noise = Normal::new(0.0, settings.noise_sd).map_err(|e| {
@@ -111,38 +101,33 @@ fn simulate_with<const M: usize>(
         ignored: Vec::new(),
     };
     let mut state = vec![0.0; n];
-    // With the conductivity estimated, the true contrast χ comes from the truth (last state).
-    let contrast = scenario.estimate_contrast.then(|| truth[n - 1]);
-    if let Some(chi) = contrast {
-        state[n - 1] = chi;
+    // With the conductivity estimated, the true contrast χ comes from the truth.
+    let contrast = scene.chi(truth);
+    if let (Some(c), Some(chi)) = (scene.contrast, contrast) {
+        state[c] = chi;
     }
     for k in 0..rows {
         let t = k as f64 * settings.dt;
         let (v, omega) = segment_control(settings, t);
-        let center = pose.world_to_sensor(&sphere_world);
-        state[o] = center.norm();
-        state[o + 1] = wrap_angle(center.y.atan2(center.x));
-        state[o + 2] = radius;
-        let corner = corner_world.map(|(wx, wy)| Corner {
+        let mut world = spheres_world;
+        for sphere in world.spheres_mut() {
+            sphere.center = pose.world_to_sensor(&sphere.center);
+        }
+        world.corner = walls_world.map(|(wx, wy)| Corner {
             dx: wx - pose.position.x,
             dy: wy - pose.position.y,
             theta_c: wrap_angle(pose.heading),
         });
-        if let Some(c) = &corner {
-            state[0] = c.dx;
-            state[1] = c.dy;
-            state[2] = c.theta_c;
-        }
-        let sphere = Sphere { center, radius };
-        check_geometry(&model.probe, &sphere, corner.as_ref()).map_err(|rule| {
+        scene.set_world(&world, &mut state);
+        check_geometry(&model.probe, &world).map_err(|rule| {
             InputError::at(
                 Location::WholeFile(scenario.path.clone()),
                 format!("the simulated path is not physical at t = {t} s: {rule}"),
             )
         })?;
         let currents = match contrast {
-            Some(chi) => model.currents_with_contrast(&sphere, corner.as_ref(), chi),
-            None => model.currents(Some(&sphere), corner.as_ref()),
+            Some(chi) => model.currents_with_contrast(&world, chi),
+            None => model.currents(&world),
         }
         .ok_or_else(|| {
             InputError::at(
@@ -169,19 +154,17 @@ fn simulate_with<const M: usize>(
     Ok(experiment)
 }
 
-/// The physical rules along a simulated path: the sphere clear of every electrode and, in a
-/// corner, every electrode at least its radius inside both walls.
-fn check_geometry<const M: usize>(
-    probe: &Probe<M>,
-    sphere: &Sphere,
-    corner: Option<&Corner>,
-) -> Result<(), String> {
-    for (i, e) in probe.electrodes().enumerate() {
-        if (sphere.center - e.position).norm() <= sphere.radius + e.radius {
-            return Err(format!("the sphere overlaps electrode E{i}"));
+/// The physical rules along a simulated path: every sphere clear of every electrode and, with
+/// walls, every electrode at least its radius inside both.
+fn check_geometry<const M: usize>(probe: &Probe<M>, world: &World) -> Result<(), String> {
+    for sphere in world.spheres() {
+        for (i, e) in probe.electrodes().enumerate() {
+            if (sphere.center - e.position).norm() <= sphere.radius + e.radius {
+                return Err(format!("the sphere overlaps electrode E{i}"));
+            }
         }
     }
-    if let Some(corner) = corner
+    if let Some(corner) = &world.corner
         && corner.clearance(probe) < 0.0
     {
         return Err("an electrode is outside the walls".into());

@@ -6,7 +6,7 @@
 mod common;
 
 use common::repo;
-use elocate::model::{MeasurementModel, ObjectConductivity, Probe, Sphere};
+use elocate::model::{MeasurementModel, ObjectConductivity, Probe, Sphere, World};
 use elocate::run::{Estimator, RunOptions, position_error, run};
 use elocate::scenario::Scenario;
 
@@ -14,18 +14,18 @@ use elocate::scenario::Scenario;
 fn the_contrast_form_of_the_multipoles_matches_the_conductivity_form() {
     let electrodes = common::default_electrodes();
     let probe = Probe::<3>::from_slice(&electrodes).unwrap();
-    let sphere = Sphere::from_polar(0.12, 0.5, 0.03);
+    let sphere = World::new(&[Sphere::from_polar(0.12, 0.5, 0.03)], None);
     for gs in [0.0, 0.004, 0.04, 0.4, 40.0] {
         let model = MeasurementModel::new(probe, 0.04, 5.0, ObjectConductivity::Finite(gs), 8);
         let chi = ObjectConductivity::Finite(gs).contrast(0.04);
-        let by_conductivity = model.resistance(Some(&sphere), None);
-        let by_contrast = model.resistance_with_contrast(&sphere, None, chi);
+        let by_conductivity = model.resistance(&sphere);
+        let by_contrast = model.resistance_with_contrast(&sphere, chi);
         approx::assert_relative_eq!(by_conductivity, by_contrast, max_relative = 1e-12);
     }
     let perfect = MeasurementModel::new(probe, 0.04, 5.0, ObjectConductivity::Perfect, 8);
     approx::assert_relative_eq!(
-        perfect.resistance(Some(&sphere), None),
-        perfect.resistance_with_contrast(&sphere, None, 1.0),
+        perfect.resistance(&sphere),
+        perfect.resistance_with_contrast(&sphere, 1.0),
         max_relative = 1e-12
     );
 }

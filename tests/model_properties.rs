@@ -269,7 +269,7 @@ fn the_kernel_terms_add_up_to_the_model() {
         + wall_resistance(&probe, 0.04, &corner);
     assert_relative_eq!(
         sum,
-        model.resistance(Some(&sphere), Some(&corner)),
+        model.resistance(&elocate::model::World::new(&[sphere], Some(corner))),
         max_relative = 1e-14
     );
 }

@@ -8,7 +8,7 @@ mod common;
 
 use common::{repo, shared};
 use elocate::experiment::Experiment;
-use elocate::model::{Corner, MeasurementModel, Sphere};
+use elocate::model::{Corner, MeasurementModel, Sphere, World};
 use elocate::run::{Estimator, RunOptions, RunOutput, position_error, run};
 use elocate::scenario::Scenario;
 use nalgebra::{DMatrix, Vector2};
@@ -126,7 +126,7 @@ fn independent_bound(scenario: &Scenario, experiment: &Experiment, truth0: &[f64
             dy: p[1] - y,
             theta_c: psi,
         });
-        model.currents(Some(&sphere), walls.as_ref()).unwrap()
+        model.currents(&World::new(&[sphere], walls)).unwrap()
     };
     for k in 0..rows {
         let mut j = DMatrix::<f64>::zeros(3, n);

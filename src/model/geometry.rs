@@ -1,5 +1,6 @@
 //! Geometry of a scene in the sensor frame of SPEC §1: the electrodes of the probe, a sphere
-//! described by its centre and radius, and the corner of two insulating walls.
+//! described by its centre and radius, the corner of two insulating walls, and the [`World`]
+//! the probe sees, a list of spheres and the walls as data.
 
 use nalgebra::{Rotation2, Vector2};
 
@@ -152,5 +153,59 @@ impl Corner {
                 (self.dx - p.x).min(self.dy - p.y) - e.radius
             })
             .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Most spheres a [`World`] holds.
+pub const MAX_SPHERES: usize = 4;
+
+/// What the probe sees, in its sensor frame: up to [`MAX_SPHERES`] spheres (of the model's
+/// conductivity, or of one given contrast) and, optionally, the corner of two insulating walls.
+/// Held inline, so that building one for an evaluation allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct World {
+    spheres: [Sphere; MAX_SPHERES],
+    count: usize,
+    /// The walls, if any.
+    pub corner: Option<Corner>,
+}
+
+impl World {
+    /// Free space: no object, no walls.
+    pub const EMPTY: Self = Self {
+        spheres: [Sphere {
+            center: Vector2::new(0.0, 0.0),
+            radius: 0.0,
+        }; MAX_SPHERES],
+        count: 0,
+        corner: None,
+    };
+
+    /// The spheres `spheres` and the walls `corner`.
+    ///
+    /// # Panics
+    /// With more than [`MAX_SPHERES`] spheres.
+    pub fn new(spheres: &[Sphere], corner: Option<Corner>) -> Self {
+        assert!(
+            spheres.len() <= MAX_SPHERES,
+            "a world holds at most {MAX_SPHERES} spheres"
+        );
+        let mut world = Self {
+            corner,
+            ..Self::EMPTY
+        };
+        world.spheres[..spheres.len()].copy_from_slice(spheres);
+        world.count = spheres.len();
+        world
+    }
+
+    /// The spheres, in order.
+    pub fn spheres(&self) -> &[Sphere] {
+        &self.spheres[..self.count]
+    }
+
+    /// The spheres, to move them.
+    pub fn spheres_mut(&mut self) -> &mut [Sphere] {
+        &mut self.spheres[..self.count]
     }
 }

@@ -2,7 +2,7 @@
 //! free-space part and the multipole coefficients computed once per scene so that an evaluation
 //! allocates nothing.
 
-use super::geometry::{Corner, ObjectConductivity, Probe, Sphere};
+use super::geometry::{ObjectConductivity, Probe, World};
 use super::kernel::{
     free_space_resistance, legendre_coefficients, sphere_resistance_with_kappa, wall_resistance,
 };
@@ -65,7 +65,7 @@ pub fn solve_spd<const M: usize>(
 }
 
 /// A probe in a medium with a given object conductivity and multipole order: evaluates R and I
-/// for any sphere and corner geometry. Construction precomputes the free-space term and κ_l.
+/// for any [`World`] (spheres and walls). Construction precomputes the free-space term and κ_l.
 #[derive(Debug, Clone)]
 pub struct MeasurementModel<const M: usize> {
     /// The probe, E0 first.
@@ -124,24 +124,15 @@ impl<const M: usize> MeasurementModel<M> {
         self.free_space
     }
 
-    /// R = A + S + Wx + Wy + C for an optional sphere and an optional corner.
-    pub fn resistance(
-        &self,
-        sphere: Option<&Sphere>,
-        corner: Option<&Corner>,
-    ) -> SMatrix<f64, M, M> {
-        self.resistance_with_kappa(sphere, corner, self.kappa())
+    /// R = A + S + Wx + Wy + C for a world: the free space, every sphere's S and the walls.
+    pub fn resistance(&self, world: &World) -> SMatrix<f64, M, M> {
+        self.resistance_with_kappa(world, self.kappa())
     }
 
-    /// R with the sphere's multipole coefficients κ_1..κ_L given.
-    fn resistance_with_kappa(
-        &self,
-        sphere: Option<&Sphere>,
-        corner: Option<&Corner>,
-        kappa: &[f64],
-    ) -> SMatrix<f64, M, M> {
+    /// R with the spheres' multipole coefficients κ_1..κ_L given.
+    fn resistance_with_kappa(&self, world: &World, kappa: &[f64]) -> SMatrix<f64, M, M> {
         let mut r = self.free_space;
-        if let Some(sphere) = sphere {
+        for sphere in world.spheres() {
             r += sphere_resistance_with_kappa(
                 &self.probe,
                 self.medium_conductivity,
@@ -150,41 +141,28 @@ impl<const M: usize> MeasurementModel<M> {
                 (&self.bonnet.0, &self.bonnet.1),
             );
         }
-        if let Some(corner) = corner {
+        if let Some(corner) = &world.corner {
             r += wall_resistance(&self.probe, self.medium_conductivity, corner);
         }
         r
     }
 
-    /// R for a sphere whose contrast χ = (γs − γ)/(γs + 2γ) is given (an estimated conductivity)
+    /// R for spheres whose contrast χ = (γs − γ)/(γs + 2γ) is given (an estimated conductivity)
     /// instead of the model's: κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.
-    pub fn resistance_with_contrast(
-        &self,
-        sphere: &Sphere,
-        corner: Option<&Corner>,
-        chi: f64,
-    ) -> SMatrix<f64, M, M> {
+    pub fn resistance_with_contrast(&self, world: &World, chi: f64) -> SMatrix<f64, M, M> {
         let mut kappa = [0.0; MAX_MULTIPOLE_ORDER];
         for (l, k) in kappa.iter_mut().enumerate().take(self.order) {
             let l = (l + 1) as f64;
             *k = -3.0 * l * chi / (2.0 * l + 1.0 + (l - 1.0) * chi);
         }
-        self.resistance_with_kappa(Some(sphere), corner, &kappa[..self.order])
+        self.resistance_with_kappa(world, &kappa[..self.order])
     }
 
-    /// The receivers' currents for a sphere of contrast χ (see
+    /// The receivers' currents for spheres of contrast χ (see
     /// [`MeasurementModel::resistance_with_contrast`]).
-    pub fn currents_with_contrast(
-        &self,
-        sphere: &Sphere,
-        corner: Option<&Corner>,
-        chi: f64,
-    ) -> Option<SVector<f64, M>> {
-        currents_from_resistance(
-            self.resistance_with_contrast(sphere, corner, chi),
-            self.voltage,
-        )
-        .map(|i| i.component_mul(&self.gains))
+    pub fn currents_with_contrast(&self, world: &World, chi: f64) -> Option<SVector<f64, M>> {
+        currents_from_resistance(self.resistance_with_contrast(world, chi), self.voltage)
+            .map(|i| i.component_mul(&self.gains))
     }
 
     /// The same model read through receivers of the given gains.
@@ -195,17 +173,13 @@ impl<const M: usize> MeasurementModel<M> {
 
     /// The currents as the receivers read them, g ⊙ R⁻¹ (U·1); `None` if R is not positive
     /// definite (a geometry far outside the model's domain).
-    pub fn currents(
-        &self,
-        sphere: Option<&Sphere>,
-        corner: Option<&Corner>,
-    ) -> Option<SVector<f64, M>> {
-        currents_from_resistance(self.resistance(sphere, corner), self.voltage)
+    pub fn currents(&self, world: &World) -> Option<SVector<f64, M>> {
+        currents_from_resistance(self.resistance(world), self.voltage)
             .map(|i| i.component_mul(&self.gains))
     }
 
     /// The basal currents: no object, no walls.
     pub fn basal_currents(&self) -> Option<SVector<f64, M>> {
-        self.currents(None, None)
+        self.currents(&World::EMPTY)
     }
 }

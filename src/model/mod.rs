@@ -8,7 +8,7 @@ pub mod kernel;
 pub mod measurement;
 pub mod motion;
 
-pub use geometry::{Corner, Electrode, ObjectConductivity, Probe, Sphere};
+pub use geometry::{Corner, Electrode, MAX_SPHERES, ObjectConductivity, Probe, Sphere, World};
 pub use kernel::{free_space_resistance, sphere_resistance, wall_resistance};
 pub use measurement::{MAX_MULTIPOLE_ORDER, MeasurementModel, currents_from_resistance};
 pub use motion::{Pose, unicycle_step};

@@ -5,7 +5,7 @@
 
 use crate::experiment::Experiment;
 use crate::run::{StepRecord, position_error, state_error};
-use crate::scene::SceneKind;
+use crate::scene::Scene;
 
 /// A CSV text under construction, one finite number or empty cell at a time.
 struct CsvText {
@@ -63,7 +63,7 @@ pub fn estimates_columns(names: &[&str], receivers: usize, with_truth: bool) -> 
 
 /// The text of `estimates.csv` for the records of a run.
 pub fn estimates_csv(
-    scene: SceneKind,
+    scene: &Scene,
     names: &[&str],
     receivers: usize,
     records: &[StepRecord],

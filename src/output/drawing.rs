@@ -1,10 +1,10 @@
 //! Geometry for drawing a run the way the paper draws its scenes, shared by the Rerun recording
-//! and the SVG figures: object centres, 2σ ellipses, the cube's square, the walls in the sensor
-//! frame, and the world (or corner) frame poses.
+//! and the SVG figures: the outlines of the shapes a scene draws ([`crate::scene::Shape`]: the
+//! cube's square, the walls in the sensor frame), 2σ ellipses, and the world (or corner) frame
+//! poses.
 
-use crate::model::{Pose, unicycle_step};
+use crate::model::{Corner, Pose, unicycle_step};
 use crate::run::{RunOutput, StepRecord};
-use crate::scene::SceneKind;
 use nalgebra::{Rotation2, Vector2};
 
 /// A 2D point as the viewers take it.
@@ -12,17 +12,6 @@ pub type Point = [f32; 2];
 
 fn point(v: Vector2<f64>) -> Point {
     [v.x as f32, v.y as f32]
-}
-
-/// The object centre (d cos θ, d sin θ) of a state, sensor frame.
-pub fn center(scene: SceneKind, state: &[f64]) -> Vector2<f64> {
-    let o = scene.sphere_offset();
-    Vector2::new(state[o] * state[o + 1].cos(), state[o] * state[o + 1].sin())
-}
-
-/// The object radius a of a state.
-pub fn radius(scene: SceneKind, state: &[f64]) -> f64 {
-    state[scene.sphere_offset() + 2]
 }
 
 /// The k-σ ellipse of a centre with covariance (var x, var y, cov xy), as a closed polygon.
@@ -68,9 +57,10 @@ pub fn square(center: Vector2<f64>, side: f64, angle: f64) -> Vec<Point> {
     .collect()
 }
 
-/// Walls x (X = dx) and y (Y = dy) of a corner state as two segments in the sensor frame,
+/// Walls x (X = dx) and y (Y = dy) of a corner as two segments in the sensor frame,
 /// each running from the corner back `length` metres.
-pub fn walls_in_sensor_frame(dx: f64, dy: f64, theta_c: f64, length: f64) -> [Vec<Point>; 2] {
+pub fn walls_in_sensor_frame(corner: &Corner, length: f64) -> [Vec<Point>; 2] {
+    let Corner { dx, dy, theta_c } = *corner;
     let back = Rotation2::new(-theta_c);
     let corner = Vector2::new(dx, dy);
     [
@@ -102,33 +92,22 @@ pub fn dead_reckoned_poses(records: &[StepRecord]) -> Vec<Pose> {
     poses
 }
 
-/// The sensor pose of a corner state in the corner-anchored frame (the corner at the origin,
-/// walls along X = 0 and Y = 0): position (−dx, −dy), heading θc.
-pub fn corner_frame_pose(state: &[f64]) -> Pose {
-    Pose {
-        position: Vector2::new(-state[0], -state[1]),
-        heading: state[2],
-    }
-}
-
 /// The world-frame poses of a run for its estimate (and, for truth, from the truth columns):
-/// dead reckoning for sphere and cube, the corner-anchored frame for corner.
+/// the frame the scene's state anchors ([`crate::scene::Scene::anchored_pose`], the corner's),
+/// or else dead reckoning from the sensor frame at t = 0.
 pub fn world_poses(output: &RunOutput, truth: bool) -> Vec<Pose> {
-    match output.scene {
-        SceneKind::Corner => output
-            .filter()
-            .records
-            .iter()
-            .map(|r| {
-                corner_frame_pose(if truth {
-                    r.truth.as_ref().map_or(&r.state, |t| t)
-                } else {
-                    &r.state
-                })
+    let records = &output.filter().records;
+    records
+        .iter()
+        .map(|r| {
+            output.scene.anchored_pose(if truth {
+                r.truth.as_ref().map_or(&r.state, |t| t)
+            } else {
+                &r.state
             })
-            .collect(),
-        SceneKind::Sphere | SceneKind::Cube => dead_reckoned_poses(&output.filter().records),
-    }
+        })
+        .collect::<Option<Vec<Pose>>>()
+        .unwrap_or_else(|| dead_reckoned_poses(records))
 }
 
 /// Converts a sensor-frame point to the world frame of `pose`.

@@ -7,7 +7,7 @@
 use super::drawing::{self, Point};
 use crate::error::Error;
 use crate::run::{Estimator, RunOutput, StepRecord};
-use crate::scene::SceneKind;
+use crate::scene::{Drawn, Shape};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -33,10 +33,10 @@ pub fn figures(output: &RunOutput) -> Result<Vec<(String, String)>, Error> {
         ("scene.svg".to_string(), scene_figure(output)?),
         ("currents.svg".to_string(), current_figure(output)?),
     ];
-    if output.scene == SceneKind::Corner {
+    if let Some(w) = output.scene.walls {
         figures.push((
             "walls.svg".to_string(),
-            state_figure(output, &[0, 1, 2], "Walls: dx, dy, θc against time")?,
+            state_figure(output, &[w, w + 1, w + 2], "Walls: dx, dy, θc against time")?,
         ));
     }
     Ok(figures)
@@ -216,6 +216,22 @@ fn polyline(points: &[Point]) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// The lines of a scene's shape in the sensor frame: a circle, a square, or two walls 1.5 m long.
+fn outlines(shape: &Shape) -> Vec<Vec<(f64, f64)>> {
+    match *shape {
+        Shape::Circle { center, radius } => vec![circle(center, radius)],
+        Shape::Square {
+            center,
+            side,
+            angle,
+        } => vec![polyline(&drawing::square(center, side, angle))],
+        Shape::Walls(corner) => drawing::walls_in_sensor_frame(&corner, 1.5)
+            .iter()
+            .map(|wall| polyline(wall))
+            .collect(),
+    }
+}
+
 fn circle(center: nalgebra::Vector2<f64>, radius: f64) -> Vec<(f64, f64)> {
     (0..=64)
         .map(|i| {
@@ -236,7 +252,7 @@ fn scene_figure(output: &RunOutput) -> Result<String, Error> {
     let reach = records
         .iter()
         .flat_map(|r| [r.state, r.truth.unwrap_or(r.state)])
-        .map(|s| drawing::center(scene, &s[..n]).norm() + drawing::radius(scene, &s[..n]))
+        .map(|s| scene.center(&s[..n]).norm() + scene.radius(&s[..n]))
         .fold(0.15_f64, f64::max)
         .min(0.6);
     let mut svg = String::new();
@@ -289,31 +305,26 @@ fn scene_figure(output: &RunOutput) -> Result<String, Error> {
                     .map_err(failed)?;
             }
             if let Some(t) = r.truth {
-                let c = drawing::center(scene, &t[..n]);
-                let shape = match (scene, output.side) {
-                    (SceneKind::Cube, Some(side)) => {
-                        polyline(&drawing::square(c, side, -world[k].heading))
-                    }
-                    _ => circle(c, drawing::radius(scene, &t[..n])),
+                let drawn = Drawn::Truth {
+                    side: output.side,
+                    heading: world[k].heading,
                 };
-                chart
-                    .draw_series(LineSeries::new(shape, TRUTH.stroke_width(2)))
-                    .map_err(failed)?;
-                if scene == SceneKind::Corner {
-                    for wall in drawing::walls_in_sensor_frame(t[0], t[1], t[2], 1.5) {
+                for shape in scene.shapes(&t[..n], drawn) {
+                    for line in outlines(&shape) {
                         chart
-                            .draw_series(LineSeries::new(polyline(&wall), TRUTH.stroke_width(2)))
+                            .draw_series(LineSeries::new(line, TRUTH.stroke_width(2)))
                             .map_err(failed)?;
                     }
                 }
             }
-            let c = drawing::center(scene, &r.state[..n]);
-            chart
-                .draw_series(LineSeries::new(
-                    circle(c, drawing::radius(scene, &r.state[..n])),
-                    ESTIMATE.stroke_width(2),
-                ))
-                .map_err(failed)?;
+            let estimate = scene.shapes(&r.state[..n], Drawn::Estimate);
+            let (objects, walls) = estimate.split_at(1);
+            for line in objects.iter().flat_map(outlines) {
+                chart
+                    .draw_series(LineSeries::new(line, ESTIMATE.stroke_width(2)))
+                    .map_err(failed)?;
+            }
+            let c = scene.center(&r.state[..n]);
             let ellipse = polyline(&drawing::confidence_ellipse(
                 c,
                 r.center_covariance,
@@ -329,13 +340,10 @@ fn scene_figure(output: &RunOutput) -> Result<String, Error> {
                     .draw_series(LineSeries::new(ellipse, BAND.stroke_width(1)))
                     .map_err(failed)?;
             }
-            if scene == SceneKind::Corner {
-                for wall in drawing::walls_in_sensor_frame(r.state[0], r.state[1], r.state[2], 1.5)
-                {
-                    chart
-                        .draw_series(LineSeries::new(polyline(&wall), ESTIMATE.stroke_width(2)))
-                        .map_err(failed)?;
-                }
+            for line in walls.iter().flat_map(outlines) {
+                chart
+                    .draw_series(LineSeries::new(line, ESTIMATE.stroke_width(2)))
+                    .map_err(failed)?;
             }
         }
         root.present().map_err(failed)?;

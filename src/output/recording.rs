@@ -11,7 +11,7 @@
 use super::drawing::{self, Point};
 use crate::error::Error;
 use crate::run::{Estimator, RunOutput};
-use crate::scene::SceneKind;
+use crate::scene::{Drawn, Scene, Shape};
 use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
     Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TimePanel,
@@ -61,9 +61,9 @@ fn failed(e: impl std::fmt::Display) -> Error {
 /// The default layout: the sensor-frame scene large, the world view, the states with their
 /// truth, the currents, and the NIS. The side panels start collapsed so that the views get the
 /// window.
-pub fn blueprint(scene: SceneKind) -> Blueprint {
+pub fn blueprint(scene: &Scene) -> Blueprint {
     let states: Vec<rerun::blueprint::ContainerLike> = scene
-        .state_names()
+        .names
         .iter()
         .map(|n| {
             TimeSeriesView::new(*n)
@@ -71,11 +71,7 @@ pub fn blueprint(scene: SceneKind) -> Blueprint {
                 .into()
         })
         .collect();
-    let world = if scene == SceneKind::Corner {
-        "Corner frame (corner at 0, 0)"
-    } else {
-        "World frame (sensor frame at t = 0)"
-    };
+    let world = scene.world_frame();
     let scenes = Vertical::new([
         Spatial2DView::new("Scene (sensor frame)")
             .with_origin("/sensor")
@@ -107,7 +103,7 @@ pub fn blueprint(scene: SceneKind) -> Blueprint {
 
 /// Opens a recording file for a run of `scene`: the stream, its sink thread and the blueprint.
 /// This needs no results, so a run can open it while the filter works.
-pub fn open_recording(path: &Path, scene: SceneKind) -> Result<RecordingStream, Error> {
+pub fn open_recording(path: &Path, scene: &Scene) -> Result<RecordingStream, Error> {
     rerun::RecordingStreamBuilder::new(APP_ID)
         .recording_id(format!("elocate-{}", uuid_like()))
         .enabled(true)
@@ -446,8 +442,8 @@ fn log_scene(
 
     let frames = drawing::frame_rows(records.len(), MAX_SCENE_FRAMES);
     let times = TimeColumn::new_duration_secs("time", frames.iter().map(|&k| records[k].t));
-    let center = |state: &[f64]| drawing::center(scene, &state[..n]);
-    let radius = |state: &[f64]| drawing::radius(scene, &state[..n]) as f32;
+    let center = |state: &[f64]| scene.center(&state[..n]);
+    let radius = |state: &[f64]| scene.radius(&state[..n]) as f32;
     let truth = |k: usize| records[k].truth.unwrap_or_default();
     let world = drawing::world_poses(output, false);
 
@@ -527,46 +523,61 @@ fn log_scene(
     )?;
 
     if has_truth {
-        match (scene, output.side) {
-            (SceneKind::Cube, Some(side)) => {
-                // The cube's faces are aligned with the world axes: in the sensor frame the square
-                // turns by −ψ(t).
-                let squares = frames
-                    .iter()
-                    .map(|&k| {
-                        screen_all(drawing::square(center(&truth(k)), side, -world[k].heading))
-                    })
-                    .collect();
-                let style = Style {
-                    color: TRUTH,
-                    line: 0.0012,
-                    label: Some("true cube"),
+        // The true object as the scene draws it: a cube's square (its faces are aligned with the
+        // world axes, so in the sensor frame it turns by −ψ(t)), or a sphere's circle.
+        let shapes: Vec<Shape> = frames
+            .iter()
+            .map(|&k| {
+                let drawn = Drawn::Truth {
+                    side: output.side,
+                    heading: world[k].heading,
                 };
-                strips_over_time(rec, "sensor/object/truth", &style, squares, 1, &times)?;
-            }
-            _ => {
-                let circles = frames
-                    .iter()
-                    .map(|&k| {
-                        (
-                            screen(drawing::as_point(center(&truth(k)))),
-                            radius(&truth(k)),
-                        )
-                    })
-                    .collect();
-                let style = Style {
-                    color: TRUTH,
-                    line: 0.0012,
-                    label: Some("truth"),
-                };
-                circles_over_time(rec, "sensor/object/truth", &style, circles, &times)?;
-            }
+                scene.object_shape(&truth(k)[..n], drawn)
+            })
+            .collect();
+        if matches!(shapes.first(), Some(Shape::Square { .. })) {
+            let squares = shapes
+                .iter()
+                .filter_map(|shape| match *shape {
+                    Shape::Square {
+                        center,
+                        side,
+                        angle,
+                    } => Some(screen_all(drawing::square(center, side, angle))),
+                    _ => None,
+                })
+                .collect();
+            let style = Style {
+                color: TRUTH,
+                line: 0.0012,
+                label: Some("true cube"),
+            };
+            strips_over_time(rec, "sensor/object/truth", &style, squares, 1, &times)?;
+        } else {
+            let circles = shapes
+                .iter()
+                .filter_map(|shape| match *shape {
+                    Shape::Circle { center, radius } => {
+                        Some((screen(drawing::as_point(center)), radius as f32))
+                    }
+                    _ => None,
+                })
+                .collect();
+            let style = Style {
+                color: TRUTH,
+                line: 0.0012,
+                label: Some("truth"),
+            };
+            circles_over_time(rec, "sensor/object/truth", &style, circles, &times)?;
         }
     }
-    if scene == SceneKind::Corner {
+    if scene.walls.is_some() {
         let walls = |state: &[f64]| {
-            drawing::walls_in_sensor_frame(state[0], state[1], state[2], WALL_LENGTH)
-                .map(screen_all)
+            scene
+                .corner(&state[..n])
+                .map(|corner| drawing::walls_in_sensor_frame(&corner, WALL_LENGTH).map(screen_all))
+                .into_iter()
+                .flatten()
         };
         let strips = frames
             .iter()
@@ -610,7 +621,7 @@ fn log_scene(
     )
     .map_err(failed)?;
     let true_world = drawing::world_poses(output, true);
-    if has_truth && scene == SceneKind::Corner {
+    if has_truth && scene.anchored_pose(&truth(0)[..n]).is_some() {
         let path: Vec<Point> = true_world
             .iter()
             .map(|p| screen(drawing::as_point(p.position)))
@@ -661,8 +672,12 @@ fn log_scene(
         let c = screen(drawing::to_world(&true_world[last], center(&truth(last))));
         // The cube as an axis-aligned square (its faces are aligned with the world axes), a
         // sphere as its circle.
-        match (scene, output.side) {
-            (SceneKind::Cube, Some(side)) => rec.log_static(
+        let drawn = Drawn::Truth {
+            side: output.side,
+            heading: true_world[last].heading,
+        };
+        match scene.object_shape(&truth(last)[..n], drawn) {
+            Shape::Square { side, .. } => rec.log_static(
                 "world/object/truth",
                 &rerun::Boxes2D::from_centers_and_sizes([c], [[side as f32, side as f32]])
                     .with_colors([TRUTH])

@@ -221,7 +221,7 @@ impl Summary {
                 position_error_mean: position_sum / count,
             }
         });
-        let a_index = output.scene.sphere_offset() + 2;
+        let a_index = output.scene.object + 2;
         Self {
             scene: output.scene.name(),
             names: output.state_names.to_vec(),
@@ -460,7 +460,7 @@ pub fn ambiguity_reason(output: &RunOutput) -> Option<String> {
     search.ambiguous.then(|| {
         let other = &search.hypotheses[index];
         // A mirror image about the probe's axis: the same distance, the opposite bearing.
-        let o = output.scene.sphere_offset();
+        let o = output.scene.object;
         let best = &search.hypotheses[0].final_state;
         let mirrored = (best[o] - other.final_state[o]).abs() < 1e-2
             && crate::model::wrap_angle(best[o + 1] + other.final_state[o + 1]).abs() < 0.05;

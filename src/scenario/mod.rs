@@ -8,8 +8,8 @@ pub use source::ScenarioSource;
 
 use crate::error::{InputError, Location};
 use crate::filter::{SigmaWeights, Ukf};
-use crate::model::{Corner, Electrode, MeasurementModel, ObjectConductivity, Probe, Sphere};
-use crate::scene::{SceneKind, domain};
+use crate::model::{Electrode, MeasurementModel, ObjectConductivity, Probe};
+use crate::scene::{Body, Scene, domain};
 use file::{MeasurementSdFile, ScenarioFile, StateTable};
 use nalgebra::{SMatrix, SVector};
 use serde::Deserialize;
@@ -122,8 +122,9 @@ pub struct SimulateSettings {
 pub struct Scenario {
     /// The scenario file.
     pub path: PathBuf,
-    /// Which scene.
-    pub scene: SceneKind,
+    /// Which scene: its definition, with the contrast χ among its states when
+    /// `estimate_contrast`.
+    pub scene: &'static Scene,
     /// The input CSV named by `data`, resolved against the scenario's folder.
     pub data: Option<PathBuf>,
     /// Water conductivity γ (S/m).
@@ -176,7 +177,7 @@ impl Scenario {
 
     /// The state names of the scene.
     pub fn state_names(&self) -> &'static [&'static str] {
-        self.scene.state_names_with(self.estimate_contrast)
+        self.scene.names
     }
 
     /// The file stem, naming the default output folder `out/<stem>/`.
@@ -259,7 +260,8 @@ impl Validator<'_> {
     }
 
     fn scenario(&self, raw: ScenarioFile) -> Result<Scenario, InputError> {
-        let scene = *raw.scene.get_ref();
+        let kind = *raw.scene.get_ref();
+        let body = kind.scene(false).body;
         let medium_conductivity = self.positive(&raw.medium.conductivity, "medium.conductivity")?;
         let voltage = self.positive(&raw.sensor.voltage, "sensor.voltage")?;
         let electrodes = self.electrodes(&raw.sensor.electrodes)?;
@@ -286,7 +288,7 @@ impl Validator<'_> {
                     ));
                 }
                 let side = match &object.get_ref().side {
-                    Some(side) if scene != SceneKind::Cube => {
+                    Some(side) if body != Body::Cube => {
                         return Err(self.err(side.span(), "object.side is for scene \"cube\" only"));
                     }
                     Some(side) => Some(self.positive(side, "object.side")?),
@@ -295,7 +297,7 @@ impl Validator<'_> {
                 (ObjectConductivity::from_value(g), side, contrast)
             }
         };
-        if scene == SceneKind::Cube && side.is_none() {
+        if body == Body::Cube && side.is_none() {
             let span = raw.object.as_ref().map_or(raw.scene.span(), Spanned::span);
             return Err(self.err(span, "scene \"cube\" needs object.side (m)"));
         }
@@ -315,7 +317,8 @@ impl Validator<'_> {
             }
         };
 
-        let names = scene.state_names_with(contrast);
+        let scene = kind.scene(contrast);
+        let names = scene.names;
         let f = &raw.filter;
         let search = match &f.search {
             Some(s) if *s.get_ref() == file::SearchFile::Off => {
@@ -344,7 +347,7 @@ impl Validator<'_> {
                 Search::Bank { size }
             }
         };
-        let (initial, object_initial) = self.initial(scene, contrast, f, search)?;
+        let (initial, object_initial) = self.initial(scene, f, search)?;
         let initial_sd =
             self.states_defaulted(&f.initial_sd, names, "filter.initial_sd", DEFAULT_CHI.1)?;
         self.all_positive(&f.initial_sd, "filter.initial_sd")?;
@@ -394,18 +397,17 @@ impl Validator<'_> {
         let truth = match &raw.truth {
             None => None,
             Some(t) => {
-                let cube_a = match (scene, side) {
-                    (SceneKind::Cube, Some(side)) => {
-                        cube_equivalent_radius(side, object_conductivity)
-                    }
+                let cube_a = match (body, side) {
+                    (Body::Cube, Some(side)) => cube_equivalent_radius(side, object_conductivity),
                     _ => None,
                 };
                 let mut state =
                     self.states(&t.initial, names, "truth.initial", cube_a.is_none())?;
+                let a_index = scene.object + 2;
                 if let Some(a) = cube_a
-                    && state[2].is_nan()
+                    && state[a_index].is_nan()
                 {
-                    state[2] = a;
+                    state[a_index] = a;
                 }
                 if let Some(i) = state.iter().position(|v| v.is_nan()) {
                     return Err(self.err(
@@ -570,14 +572,13 @@ impl Validator<'_> {
     /// all given or, under the bank, all left out (a placeholder fills them).
     fn initial(
         &self,
-        scene: SceneKind,
-        contrast: bool,
+        scene: &Scene,
         f: &file::FilterFile,
         search: Search,
     ) -> Result<(Vec<f64>, bool), InputError> {
-        let names = scene.state_names_with(contrast);
-        let o = scene.sphere_offset();
-        let object = &names[o..o + 3];
+        let names = scene.names;
+        let o = scene.object;
+        let object = &names[scene.object_states()];
         let given: Vec<&str> = f.initial.as_ref().map_or_else(Vec::new, |t| {
             names
                 .iter()
@@ -600,7 +601,8 @@ impl Validator<'_> {
             .initial
             .as_ref()
             .map_or_else(|| f.initial_sd.span(), Spanned::span);
-        let walls_missing = missing(&names[..o]);
+        let walls: &[&str] = scene.walls.map_or(&[], |w| &names[w..w + 3]);
+        let walls_missing = missing(walls);
         if !walls_missing.is_empty() {
             return Err(self.err(
                 span,
@@ -632,8 +634,10 @@ impl Validator<'_> {
             values[o + 1] = 0.0;
             values[o + 2] = 0.01;
         }
-        if contrast && values[names.len() - 1].is_nan() {
-            values[names.len() - 1] = DEFAULT_CHI.0;
+        if let Some(c) = scene.contrast
+            && values[c].is_nan()
+        {
+            values[c] = DEFAULT_CHI.0;
         }
         Ok((values, object_initial))
     }
@@ -719,15 +723,14 @@ impl Validator<'_> {
     /// projects onto; a true state need only not overlap an electrode.
     fn physical_state(
         &self,
-        scene: SceneKind,
+        scene: &Scene,
         electrodes: &[Electrode],
         state: &[f64],
         domain: bool,
     ) -> Result<(), String> {
-        let o = scene.sphere_offset();
-        let (d, theta, a) = (state[o], state[o + 1], state[o + 2]);
-        if state.len() > scene.state_names().len() {
-            let chi = state[state.len() - 1];
+        let o = scene.object;
+        let (d, a) = (state[o], state[o + 2]);
+        if let Some(chi) = scene.chi(state) {
             let (lo, hi) = crate::scene::systems::CONTRAST_RANGE;
             if !(lo..=hi).contains(&chi) {
                 return Err(format!(
@@ -741,7 +744,7 @@ impl Validator<'_> {
         if a <= 0.0 {
             return Err(format!("the sphere radius a must be positive, got {a}"));
         }
-        let sphere = Sphere::from_polar(d, theta, a);
+        let sphere = scene.sphere(state);
         for (i, e) in electrodes.iter().enumerate() {
             let distance = (sphere.center - e.position).norm();
             if distance <= a + e.radius {
@@ -759,12 +762,7 @@ impl Validator<'_> {
                 ));
             }
         }
-        if scene.has_walls() {
-            let corner = Corner {
-                dx: state[0],
-                dy: state[1],
-                theta_c: state[2],
-            };
+        if let Some(corner) = scene.corner(state) {
             for (i, e) in electrodes.iter().enumerate() {
                 let p = corner.to_corner_frame(&e.position);
                 if p.x + e.radius > corner.dx || p.y + e.radius > corner.dy {

@@ -1,12 +1,15 @@
 //! The two scene systems handed to the filter. [`SphereSystem`] (scenes `sphere` and `cube`)
 //! has the state (d, θ, a); [`CornerSystem`] has (dx, dy, θc, d, θ, a). Either may carry the
-//! object's contrast χ after its own states, when the conductivity is estimated. Both use the
-//! Euler process model of SPEC §3 and the measurement model of SPEC §2 (κ_l from χ, if estimated).
+//! object's contrast χ after its own states, when the conductivity is estimated. Both read where
+//! each part sits, and which states are angles, from their scene's [`Scene`] definition; both use
+//! the Euler process model of SPEC §3 and the measurement model of SPEC §2 on the scene's
+//! [`World`](crate::model::World) (κ_l from χ, if estimated).
 
+use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::System;
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
-use crate::model::{Corner, MeasurementModel, Pose, Sphere, wrap_angle};
+use crate::model::{MeasurementModel, Pose, wrap_angle};
 use crate::world::{StaticWorld, polar_at};
 use nalgebra::{Rotation2, SVector, Vector2};
 
@@ -20,31 +23,36 @@ pub struct Control {
 }
 
 /// The contrast χ = (γs − γ)/(γs + 2γ) when a system estimates it: the state after the scene's
-/// own (index `base`), kept in [−0.5, 1] (an insulator to a perfect conductor).
+/// own ([`Scene::contrast`]), kept in [−0.5, 1] (an insulator to a perfect conductor).
 pub const CONTRAST_RANGE: (f64, f64) = (-0.5, 1.0);
 
-/// The currents of the object part at `o` of `x`, through the model's conductivity, or, when the
-/// state carries a contrast after its `base` states, through that χ.
-fn object_currents<const N: usize, const M: usize>(
+/// The scene of an N-state system: `with_chi` when N counts its contrast, `base` otherwise.
+const fn scene_of<const N: usize>(
+    base: &'static Scene,
+    with_chi: &'static Scene,
+) -> &'static Scene {
+    if N == with_chi.len() { with_chi } else { base }
+}
+
+/// The currents of the world of `x` in `scene`, through the model's conductivity, or, when the
+/// state carries a contrast, through that χ.
+fn scene_currents<const N: usize, const M: usize>(
     model: &MeasurementModel<M>,
+    scene: &Scene,
     x: &SVector<f64, N>,
-    o: usize,
-    base: usize,
-    corner: Option<&Corner>,
 ) -> Option<SVector<f64, M>> {
-    let sphere = Sphere::from_polar(x[o], x[o + 1], x[o + 2]);
-    if N > base {
-        model.currents_with_contrast(&sphere, corner, x[base])
-    } else {
-        model.currents(Some(&sphere), corner)
+    let world = scene.world(x.as_slice());
+    match scene.chi(x.as_slice()) {
+        Some(chi) => model.currents_with_contrast(&world, chi),
+        None => model.currents(&world),
     }
 }
 
-/// Keeps a contrast state (index `base`, if the state has one) inside [`CONTRAST_RANGE`].
-fn project_contrast<const N: usize>(x: &mut SVector<f64, N>, base: usize) -> bool {
-    if N <= base {
+/// Keeps the contrast state (index `contrast`, if the scene has one) inside [`CONTRAST_RANGE`].
+fn project_contrast<const N: usize>(x: &mut SVector<f64, N>, contrast: Option<usize>) -> bool {
+    let Some(base) = contrast else {
         return false;
-    }
+    };
     let (lo, hi) = CONTRAST_RANGE;
     let clamped = if x[base].is_nan() {
         0.0
@@ -73,32 +81,44 @@ impl<const M: usize> SphereSystem<M> {
     }
 }
 
+impl<const M: usize> SphereSystem<M> {
+    /// The scene of the N-state system: (d, θ, a), or with χ.
+    pub const fn scene<const N: usize>() -> &'static Scene {
+        scene_of::<N>(&SPHERE, &SPHERE_CHI)
+    }
+}
+
+/// Index of the sphere's d; θ and a follow it.
+const SPHERE_OBJECT: usize = SPHERE.object;
+
 impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
     type Control = Control;
 
     fn propagate(&self, x: &SVector<f64, N>, u: &Control, dt: f64) -> SVector<f64, N> {
-        let (d, theta) = sphere_euler_step(x[0], x[1], u.v, u.omega, dt, MIN_DISTANCE);
+        let o = SPHERE_OBJECT;
+        let (d, theta) = sphere_euler_step(x[o], x[o + 1], u.v, u.omega, dt, MIN_DISTANCE);
         let mut next = *x;
-        next[0] = d;
-        next[1] = theta;
+        next[o] = d;
+        next[o + 1] = theta;
         next
     }
 
     fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>> {
-        object_currents(&self.model, x, 0, 3, None)
+        scene_currents(&self.model, Self::scene::<N>(), x)
     }
 
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
-        let (mut d, mut theta, mut a) = (x[0], x[1], x[2]);
+        let o = SPHERE_OBJECT;
+        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
         let moved = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
-        x[0] = d;
-        x[1] = theta;
-        x[2] = a;
-        project_contrast(x, 3) || moved
+        x[o] = d;
+        x[o + 1] = theta;
+        x[o + 2] = a;
+        project_contrast(x, Self::scene::<N>().contrast) || moved
     }
 
     fn is_angle(&self, i: usize) -> bool {
-        i == 1
+        Self::scene::<N>().is_angle(i)
     }
 }
 
@@ -119,57 +139,67 @@ impl<const M: usize> CornerSystem<M> {
     }
 }
 
+impl<const M: usize> CornerSystem<M> {
+    /// The scene of the N-state system: (dx, dy, θc, d, θ, a), or with χ.
+    pub const fn scene<const N: usize>() -> &'static Scene {
+        scene_of::<N>(&CORNER, &CORNER_CHI)
+    }
+}
+
+/// Index of the corner's dx; dy and θc follow it.
+const CORNER_WALLS: usize = CORNER.walls.expect("the corner scene has walls");
+/// Index of the corner's sphere d; θ and a follow it.
+const CORNER_OBJECT: usize = CORNER.object;
+
 impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
     type Control = Control;
 
     fn propagate(&self, x: &SVector<f64, N>, u: &Control, dt: f64) -> SVector<f64, N> {
-        let (dx, dy, theta_c) = corner_euler_step(x[0], x[1], x[2], u.v, u.omega, dt);
-        let (d, theta) = sphere_euler_step(x[3], x[4], u.v, u.omega, dt, MIN_DISTANCE);
+        let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
+        let (dx, dy, theta_c) = corner_euler_step(x[w], x[w + 1], x[w + 2], u.v, u.omega, dt);
+        let (d, theta) = sphere_euler_step(x[o], x[o + 1], u.v, u.omega, dt, MIN_DISTANCE);
         let mut next = *x;
-        next[0] = dx;
-        next[1] = dy;
-        next[2] = theta_c;
-        next[3] = d;
-        next[4] = theta;
+        next[w] = dx;
+        next[w + 1] = dy;
+        next[w + 2] = theta_c;
+        next[o] = d;
+        next[o + 1] = theta;
         next
     }
 
     fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>> {
-        let corner = Corner {
-            dx: x[0],
-            dy: x[1],
-            theta_c: x[2],
-        };
-        object_currents(&self.model, x, 3, 6, Some(&corner))
+        scene_currents(&self.model, Self::scene::<N>(), x)
     }
 
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
-        let mut corner = Corner {
-            dx: x[0],
-            dy: x[1],
-            theta_c: x[2],
+        let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
+        let scene = Self::scene::<N>();
+        let Some(mut corner) = scene.corner(x.as_slice()) else {
+            unreachable!("the corner scene has walls")
         };
         let walls = project_walls(&self.model.probe, self.reach, &mut corner);
-        let (mut d, mut theta, mut a) = (x[3], x[4], x[5]);
+        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
         let sphere = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
-        x[0] = corner.dx;
-        x[1] = corner.dy;
-        x[2] = corner.theta_c;
-        x[3] = d;
-        x[4] = theta;
-        x[5] = a;
-        let contrast = project_contrast(x, 6);
+        x[w] = corner.dx;
+        x[w + 1] = corner.dy;
+        x[w + 2] = corner.theta_c;
+        x[o] = d;
+        x[o + 1] = theta;
+        x[o + 2] = a;
+        let contrast = project_contrast(x, scene.contrast);
         walls || sphere || contrast
     }
 
     fn is_angle(&self, i: usize) -> bool {
-        i == 2 || i == 4
+        Self::scene::<N>().is_angle(i)
     }
 }
 
-/// Whether a contrast state (index `base`, if any) lies in [`CONTRAST_RANGE`].
-fn contrast_in_range<const N: usize>(x: &SVector<f64, N>, base: usize) -> bool {
-    N <= base || (CONTRAST_RANGE.0..=CONTRAST_RANGE.1).contains(&x[base])
+/// Whether the contrast of a state in `scene`, if any, lies in [`CONTRAST_RANGE`].
+fn contrast_in_range<const N: usize>(x: &SVector<f64, N>, scene: &Scene) -> bool {
+    scene
+        .chi(x.as_slice())
+        .is_none_or(|chi| (CONTRAST_RANGE.0..=CONTRAST_RANGE.1).contains(&chi))
 }
 
 /// The object part (d, θ, a) at offset `o` of a state, moved from the first row to `pose`.
@@ -203,26 +233,28 @@ fn transport_object_back<const N: usize>(
 impl<const N: usize, const M: usize> StaticWorld<N, M> for SphereSystem<M> {
     fn transport(&self, x0: &SVector<f64, N>, pose: &Pose) -> SVector<f64, N> {
         let mut x = *x0;
-        transport_object(x0, &mut x, 0, pose);
+        transport_object(x0, &mut x, SPHERE_OBJECT, pose);
         x
     }
 
     fn transport_back(&self, x: &SVector<f64, N>, pose: &Pose) -> SVector<f64, N> {
         let mut x0 = *x;
-        transport_object_back(x, &mut x0, 0, pose);
+        transport_object_back(x, &mut x0, SPHERE_OBJECT, pose);
         x0
     }
 
     fn object_offset(&self) -> usize {
-        0
+        SPHERE_OBJECT
     }
 
     fn admissible(&self, x: &SVector<f64, N>) -> bool {
-        sphere_is_clear(&self.model.probe, x[0], x[1], x[2]) && contrast_in_range(x, 3)
+        let o = SPHERE_OBJECT;
+        sphere_is_clear(&self.model.probe, x[o], x[o + 1], x[o + 2])
+            && contrast_in_range(x, Self::scene::<N>())
     }
 
     fn contrast_index(&self) -> Option<usize> {
-        (N > 3).then_some(3)
+        Self::scene::<N>().contrast
     }
 }
 
@@ -231,34 +263,38 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for SphereSystem<M> {
 /// dx = dx₀ − (Rot(θc₀) p)_X, dy = dy₀ − (Rot(θc₀) p)_Y, θc = θc₀ + ψ.
 impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
     fn transport(&self, x0: &SVector<f64, N>, pose: &Pose) -> SVector<f64, N> {
+        let w = CORNER_WALLS;
         let mut x = *x0;
-        let q = Rotation2::new(x0[2]) * pose.position;
-        x[0] = x0[0] - q.x;
-        x[1] = x0[1] - q.y;
-        x[2] = wrap_angle(x0[2] + pose.heading);
-        transport_object(x0, &mut x, 3, pose);
+        let q = Rotation2::new(x0[w + 2]) * pose.position;
+        x[w] = x0[w] - q.x;
+        x[w + 1] = x0[w + 1] - q.y;
+        x[w + 2] = wrap_angle(x0[w + 2] + pose.heading);
+        transport_object(x0, &mut x, CORNER_OBJECT, pose);
         x
     }
 
     fn transport_back(&self, x: &SVector<f64, N>, pose: &Pose) -> SVector<f64, N> {
+        let w = CORNER_WALLS;
         let mut x0 = *x;
-        x0[2] = wrap_angle(x[2] - pose.heading);
-        let q = Rotation2::new(x0[2]) * pose.position;
-        x0[0] = x[0] + q.x;
-        x0[1] = x[1] + q.y;
-        transport_object_back(x, &mut x0, 3, pose);
+        x0[w + 2] = wrap_angle(x[w + 2] - pose.heading);
+        let q = Rotation2::new(x0[w + 2]) * pose.position;
+        x0[w] = x[w] + q.x;
+        x0[w + 1] = x[w + 1] + q.y;
+        transport_object_back(x, &mut x0, CORNER_OBJECT, pose);
         x0
     }
 
     fn object_offset(&self) -> usize {
-        3
+        CORNER_OBJECT
     }
 
     fn admissible(&self, x: &SVector<f64, N>) -> bool {
-        sphere_is_clear(&self.model.probe, x[3], x[4], x[5]) && contrast_in_range(x, 6)
+        let o = CORNER_OBJECT;
+        sphere_is_clear(&self.model.probe, x[o], x[o + 1], x[o + 2])
+            && contrast_in_range(x, Self::scene::<N>())
     }
 
     fn contrast_index(&self) -> Option<usize> {
-        (N > 6).then_some(6)
+        Self::scene::<N>().contrast
     }
 }

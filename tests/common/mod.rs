@@ -4,7 +4,9 @@
 
 pub mod systems;
 
-use elocate::model::{Corner, Electrode, MeasurementModel, ObjectConductivity, Probe, Sphere};
+use elocate::model::{
+    Corner, Electrode, MeasurementModel, ObjectConductivity, Probe, Sphere, World,
+};
 use std::path::PathBuf;
 
 /// Path to a file under the repository root.
@@ -44,10 +46,9 @@ pub fn evaluate(electrodes: &[Electrode], g: &Geometry) -> (Vec<f64>, Vec<f64>) 
         let conductivity = g.sphere.map_or(ObjectConductivity::Finite(0.0), |s| s.3);
         let model = MeasurementModel::new(probe, g.medium, g.voltage, conductivity, g.order);
         let sphere = g.sphere.map(|(d, t, a, _)| Sphere::from_polar(d, t, a));
-        let r = model.resistance(sphere.as_ref(), g.corner.as_ref());
-        let i = model
-            .currents(sphere.as_ref(), g.corner.as_ref())
-            .expect("positive definite");
+        let world = World::new(sphere.as_slice(), g.corner);
+        let r = model.resistance(&world);
+        let i = model.currents(&world).expect("positive definite");
         (
             r.transpose().iter().copied().collect(),
             i.iter().copied().collect(),
