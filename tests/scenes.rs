@@ -1,0 +1,173 @@
+//! Every scene is one definition: its angle flags, object, walls and contrast indices are those
+//! the filter's systems use, its world is what the systems observe, and its drawn geometry of a
+//! known state has the expected numbers.
+
+mod common;
+
+use common::repo;
+use elocate::model::{Corner, MeasurementModel, World};
+use elocate::scenario::Scenario;
+use elocate::scene::{
+    CORNER, CORNER_CHI, CUBE, CUBE_CHI, CornerSystem, Drawn, SCENES, SPHERE, SPHERE_CHI, Scene,
+    SceneKind, Shape, SphereSystem,
+};
+use elocate::world::StaticWorld;
+use nalgebra::{SVector, Vector2};
+use std::f64::consts::FRAC_PI_2;
+
+fn model() -> MeasurementModel<3> {
+    Scenario::load(&repo("scenarios/sphere.toml"), &[])
+        .expect("the bundled scenario")
+        .measurement_model::<3>()
+        .expect("three receivers")
+}
+
+/// A state of `scene` clear of the default probe: walls 0.4 m ahead and 0.2 m left, a sphere
+/// 0.25 m away at 0.3 rad of radius 2 cm, χ = 0.5.
+fn state_of(scene: &Scene) -> Vec<f64> {
+    let mut state = vec![0.0; scene.len()];
+    if let Some(w) = scene.walls {
+        state[w..w + 3].copy_from_slice(&[0.4, 0.2, 0.1]);
+    }
+    state[scene.object_states()].copy_from_slice(&[0.25, 0.3, 0.02]);
+    if let Some(c) = scene.contrast {
+        state[c] = 0.5;
+    }
+    state
+}
+
+fn agrees<const N: usize, S: StaticWorld<N, 3>>(
+    scene: &Scene,
+    system: &S,
+    model: &MeasurementModel<3>,
+) {
+    assert_eq!(scene.len(), N, "{}", scene.name());
+    for i in 0..N + 2 {
+        assert_eq!(
+            scene.is_angle(i),
+            system.is_angle(i),
+            "{} state {i}",
+            scene.name()
+        );
+    }
+    assert_eq!(scene.object, system.object_offset(), "{}", scene.name());
+    assert_eq!(scene.contrast, system.contrast_index(), "{}", scene.name());
+    let state = state_of(scene);
+    let x = SVector::<f64, N>::from_column_slice(&state);
+    let world = scene.world(&state);
+    let expected = match scene.chi(&state) {
+        Some(chi) => model.currents_with_contrast(&world, chi),
+        None => model.currents(&world),
+    };
+    assert_eq!(system.observe(&x), expected, "{}", scene.name());
+    assert_eq!(system.center(&x), scene.center(&state), "{}", scene.name());
+}
+
+#[test]
+fn every_definition_agrees_with_its_system() {
+    let model = model();
+    let sphere = SphereSystem::new(model.clone());
+    let corner = CornerSystem::new(model.clone());
+    agrees::<3, _>(&SPHERE, &sphere, &model);
+    agrees::<4, _>(&SPHERE_CHI, &sphere, &model);
+    agrees::<3, _>(&CUBE, &sphere, &model);
+    agrees::<4, _>(&CUBE_CHI, &sphere, &model);
+    agrees::<6, _>(&CORNER, &corner, &model);
+    agrees::<7, _>(&CORNER_CHI, &corner, &model);
+    for kind in [SceneKind::Sphere, SceneKind::Cube, SceneKind::Corner] {
+        for chi in [false, true] {
+            let scene = kind.scene(chi);
+            assert!(SCENES.contains(&scene));
+            assert_eq!(scene.contrast.is_some(), chi);
+        }
+    }
+}
+
+#[test]
+fn the_drawn_geometry_of_a_known_state() {
+    // A sphere 0.2 m away straight to the left, radius 3 cm.
+    let shapes = SPHERE.shapes(&[0.2, FRAC_PI_2, 0.03], Drawn::Estimate);
+    let [Shape::Circle { center, radius }] = shapes[..] else {
+        panic!("one circle: {shapes:?}")
+    };
+    assert!((center - Vector2::new(0.0, 0.2)).norm() < 1e-15, "{center}");
+    assert_eq!(radius, 0.03);
+
+    // The true cube of side 4 cm, the sensor turned by 0.25 rad in the world: a square turned
+    // back by 0.25 rad; its estimate stays the equivalent sphere's circle.
+    let state = [0.3, 0.0, 0.0256];
+    let truth = Drawn::Truth {
+        side: Some(0.04),
+        heading: 0.25,
+    };
+    assert_eq!(
+        CUBE.shapes(&state, truth),
+        [Shape::Square {
+            center: Vector2::new(0.3, 0.0),
+            side: 0.04,
+            angle: -0.25
+        }]
+    );
+    assert!(matches!(
+        CUBE.shapes(&state, Drawn::Estimate)[..],
+        [Shape::Circle { radius: 0.0256, .. }]
+    ));
+    // A true sphere is drawn as its circle whatever the side.
+    assert!(matches!(
+        SPHERE.shapes(&state, truth)[..],
+        [Shape::Circle { .. }]
+    ));
+
+    // The corner: the sphere at (d cos θ, d sin θ), then the walls as data.
+    let state = [0.45, 0.16, 0.0, 0.1, 0.0, 0.02, 0.3];
+    let walls = Corner {
+        dx: 0.45,
+        dy: 0.16,
+        theta_c: 0.0,
+    };
+    assert_eq!(
+        CORNER_CHI.shapes(&state, Drawn::Estimate),
+        [
+            Shape::Circle {
+                center: Vector2::new(0.1, 0.0),
+                radius: 0.02
+            },
+            Shape::Walls(walls)
+        ]
+    );
+    assert_eq!(
+        CORNER_CHI.world(&state),
+        World::new(
+            &[elocate::model::Sphere::from_polar(0.1, 0.0, 0.02)],
+            Some(walls)
+        )
+    );
+    assert_eq!(CORNER_CHI.chi(&state), Some(0.3));
+    assert_eq!(
+        CORNER.anchored_pose(&state).map(|p| p.position),
+        Some(Vector2::new(-0.45, -0.16))
+    );
+    assert_eq!(SPHERE.anchored_pose(&[0.2, 0.0, 0.01]), None);
+}
+
+#[test]
+fn the_metrics_wrap_angles_only() {
+    use std::f64::consts::PI;
+    for scene in SCENES {
+        for i in 0..scene.len() {
+            let error = scene.state_error(i, PI - 0.1, -PI + 0.1);
+            if scene.states[i].angle {
+                assert!((error + 0.2).abs() < 1e-12, "{} {i}", scene.name());
+            } else {
+                assert!(
+                    (error - (2.0 * PI - 0.2)).abs() < 1e-12,
+                    "{} {i}",
+                    scene.name()
+                );
+            }
+        }
+    }
+    // Mirror images across the probe's axis lie 2 d sin θ apart.
+    let error = SPHERE.position_error(&[0.2, 0.3, 0.01], &[0.2, -0.3, 0.01]);
+    assert!((error - 0.4 * 0.3_f64.sin()).abs() < 1e-15);
+}
