@@ -68,13 +68,17 @@ fn read_table(path: &Path) -> Result<Table, InputError> {
 }
 
 /// Whether a column holds an angle (rad) or an angle's error, whose differences are wrapped to
-/// (−π, π]: `theta`, `theta_c`, and the same with an `err_` or `true_` prefix.
+/// (−π, π]: a state that some scene declares an angle (`theta`, `theta_c`), and the same with an
+/// `err_` or `true_` prefix.
 pub fn is_angle_column(name: &str) -> bool {
     let state = name
         .strip_prefix("err_")
         .or_else(|| name.strip_prefix("true_"))
         .unwrap_or(name);
-    matches!(state, "theta" | "theta_c")
+    crate::scene::SCENES
+        .iter()
+        .flat_map(|scene| scene.states)
+        .any(|s| s.angle && s.name == state)
 }
 
 /// The worst difference found in one column.
