@@ -5,7 +5,7 @@
 
 use crate::experiment::Experiment;
 use crate::run::{StepRecord, position_error, state_error};
-use crate::scene::SceneKind;
+use crate::scene::Scene;
 use std::io::Write;
 
 /// A CSV text under construction, one finite number or empty cell at a time.
@@ -63,7 +63,7 @@ pub fn estimates_columns(names: &[&str], receivers: usize, with_truth: bool) -> 
 }
 
 /// Appends one row of `estimates.csv` for `r` to `csv`.
-fn estimate_row(csv: &mut CsvText, scene: SceneKind, n: usize, receivers: usize, r: &StepRecord) {
+fn estimate_row(csv: &mut CsvText, scene: &Scene, n: usize, receivers: usize, r: &StepRecord) {
     csv.cell(r.t, true);
     csv.cells(
         r.state[..n]
@@ -86,7 +86,7 @@ fn estimate_row(csv: &mut CsvText, scene: SceneKind, n: usize, receivers: usize,
 
 /// The text of `estimates.csv` for the records of a run.
 pub fn estimates_csv(
-    scene: SceneKind,
+    scene: &Scene,
     names: &[&str],
     receivers: usize,
     records: &[StepRecord],
@@ -107,7 +107,7 @@ pub fn estimates_csv(
 /// makes them: the same bytes as [`estimates_csv`], in bounded memory.
 pub struct EstimatesWriter<W: Write> {
     out: W,
-    scene: SceneKind,
+    scene: &'static Scene,
     names: Vec<String>,
     receivers: usize,
     started: bool,
@@ -117,7 +117,7 @@ pub struct EstimatesWriter<W: Write> {
 impl<W: Write> EstimatesWriter<W> {
     /// A writer into `out` for a scene's state `names` and m receivers; the header is written
     /// with the first row (its truth columns follow that row's).
-    pub fn new(out: W, scene: SceneKind, names: &[&str], receivers: usize) -> Self {
+    pub fn new(out: W, scene: &'static Scene, names: &[&str], receivers: usize) -> Self {
         Self {
             out,
             scene,

@@ -9,7 +9,7 @@ use super::summary::{Summary, SummaryBuilder};
 use crate::error::Error;
 use crate::model::{Pose, unicycle_step};
 use crate::run::{EstimateTable, Estimator, RecordSink, RunOutput, StepRecord};
-use crate::scene::SceneKind;
+use crate::scene::Scene;
 use nalgebra::Vector2;
 use std::fs::File;
 use std::io::BufWriter;
@@ -33,7 +33,7 @@ struct Lane {
 pub struct StreamSink<'a> {
     out_dir: PathBuf,
     staged: &'a mut StagedFiles,
-    scene: SceneKind,
+    scene: &'static Scene,
     names: &'static [&'static str],
     receivers: usize,
     rows: usize,
@@ -61,7 +61,7 @@ impl<'a> StreamSink<'a> {
     pub fn new(
         out_dir: &Path,
         staged: &'a mut StagedFiles,
-        scene: SceneKind,
+        scene: &'static Scene,
         names: &'static [&'static str],
         receivers: usize,
         rows: usize,

@@ -4,7 +4,7 @@
 
 use super::drawing::chi_square_95;
 use crate::run::{Estimator, MAX_STATES, RunOutput, StepRecord, position_error, state_error};
-use crate::scene::SceneKind;
+use crate::scene::Scene;
 use serde_json::{Map, Value, json};
 
 /// The figures of a run, as reported in `summary.json` and in sweep tables.
@@ -230,7 +230,7 @@ impl ConsistencyTally {
 /// per estimate table instead of its rows.
 #[derive(Debug, Clone)]
 pub struct SummaryBuilder {
-    scene: SceneKind,
+    scene: &'static Scene,
     n: usize,
     rows: usize,
     last: Option<StepRecord>,
@@ -248,7 +248,7 @@ impl SummaryBuilder {
     }
 
     /// For a table of `rows` rows of a scene with n states and m receivers.
-    pub fn for_table(scene: SceneKind, n: usize, m: usize, rows: usize) -> Self {
+    pub fn for_table(scene: &'static Scene, n: usize, m: usize, rows: usize) -> Self {
         Self {
             scene,
             n,
@@ -304,7 +304,7 @@ impl SummaryBuilder {
                 position_error_final: position_error(scene, &last.state[..n], &final_truth[..n]),
                 position_error_mean: self.position_sum / count,
             });
-        let a_index = scene.sphere_offset() + 2;
+        let a_index = scene.object + 2;
         Summary {
             scene: scene.name(),
             names: output.state_names.to_vec(),
@@ -580,7 +580,7 @@ pub fn ambiguity_reason(output: &RunOutput) -> Option<String> {
     search.ambiguous.then(|| {
         let other = &search.hypotheses[index];
         // A mirror image about the probe's axis: the same distance, the opposite bearing.
-        let o = output.scene.sphere_offset();
+        let o = output.scene.object;
         let best = &search.hypotheses[0].final_state;
         let mirrored = (best[o] - other.final_state[o]).abs() < 1e-2
             && crate::model::wrap_angle(best[o + 1] + other.final_state[o + 1]).abs() < 0.05;
