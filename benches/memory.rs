@@ -52,7 +52,9 @@ fn measure(args: &[&str]) -> (f64, f64) {
     );
     let stderr = String::from_utf8_lossy(&output.stderr);
     let last = stderr.lines().last().unwrap_or_default();
-    let mut figures = last.split_whitespace().map(|v| v.parse::<f64>().unwrap_or(f64::NAN));
+    let mut figures = last
+        .split_whitespace()
+        .map(|v| v.parse::<f64>().unwrap_or(f64::NAN));
     let kb = figures.next().unwrap_or(f64::NAN);
     let seconds = figures.next().unwrap_or(f64::NAN);
     (kb / 1024.0, seconds)
@@ -87,7 +89,14 @@ fn main() {
         let toml = toml.display().to_string();
         let streamed = measure(&["run", &toml, "--no-recording", "--out", &out("a")]);
         let recorded = measure(&["run", &toml, "--out", &out("b")]);
-        let smoothed = measure(&["run", &toml, "--no-recording", "--smooth", "--out", &out("c")]);
+        let smoothed = measure(&[
+            "run",
+            &toml,
+            "--no-recording",
+            "--smooth",
+            "--out",
+            &out("c"),
+        ]);
         println!(
             "{rows:>10}  {:>8.1} ({:>4.1} s)  {:>8.1} ({:>4.1} s)  {:>8.1} ({:>4.1} s)",
             streamed.0, streamed.1, recorded.0, recorded.1, smoothed.0, smoothed.1

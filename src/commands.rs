@@ -131,6 +131,7 @@ fn run(args: RunArgs) -> Result<i32, Error> {
             recording: !args.no_recording,
             plots: args.plots,
             progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            in_memory_rows: None,
         })
         .collect();
     reject_shared_outputs(&requests)?;

@@ -649,6 +649,19 @@ impl CsvSource {
         states: &'static [&'static str],
         progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
     ) -> Result<Self, InputError> {
+        Ok(Self::open_keeping(path, receivers, states, progress, 0)?.0)
+    }
+
+    /// [`CsvSource::open_counted`] that also keeps the rows it checked, as an experiment in
+    /// memory, when the record has at most `keep` rows (a short record is then parsed once
+    /// instead of once per pass; a long one streams).
+    pub fn open_keeping(
+        path: &Path,
+        receivers: usize,
+        states: &'static [&'static str],
+        progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
+        keep: usize,
+    ) -> Result<(Self, Option<Experiment>), InputError> {
         let mut source = Self {
             path: path.to_path_buf(),
             receivers,
@@ -662,8 +675,21 @@ impl CsvSource {
             progress,
         };
         let (mut measured, mut partial, mut cells) = (0, 0, 0);
+        let mut kept: Option<Experiment> =
+            (keep > 0).then(|| Experiment::empty(path, receivers, false, Vec::new()));
+        let n = states.len();
         let (rows, layout) = source
-            .read(&mut |_, row| {
+            .read(&mut |k, row| {
+                if k == 0
+                    && let Some(experiment) = kept.as_mut()
+                {
+                    experiment.truth = row.truth.map(|_| Vec::new());
+                }
+                match kept.as_mut() {
+                    Some(_) if k >= keep => kept = None,
+                    Some(experiment) => experiment.push(row, n),
+                    None => {}
+                }
                 let missing = row.cells[..receivers].iter().filter(|c| c.is_nan()).count();
                 cells += missing;
                 if missing < receivers {
@@ -684,7 +710,10 @@ impl CsvSource {
         source.missing_cells = cells;
         source.has_truth = layout.with_truth;
         source.ignored = layout.ignored;
-        Ok(source)
+        if let Some(experiment) = kept.as_mut() {
+            experiment.ignored = source.ignored.clone();
+        }
+        Ok((source, kept))
     }
 
     fn read(

@@ -3,7 +3,7 @@
 //! folder, all renamed into place only once every part has succeeded.
 
 use crate::error::{Error, InputError, Location};
-use crate::experiment::{CsvSource, Experiment, Rows, read_experiment};
+use crate::experiment::{CsvSource, Experiment, Row, Rows, read_experiment};
 use crate::output::stream::{StreamSink, summaries_of};
 use crate::output::summary::{RunSummary, SummaryBuilder, run_summary_of};
 use crate::output::{StagedFiles, Summary, plots, recording};
@@ -37,6 +37,9 @@ pub struct RunRequest {
     pub plots: bool,
     /// Draw a progress bar on stderr (a terminal) for a run that takes over a second.
     pub progress: bool,
+    /// Hold records of at most this many rows in memory (default [`IN_MEMORY_ROWS`]); `Some(0)`
+    /// streams every record.
+    pub in_memory_rows: Option<usize>,
 }
 
 /// What a run wrote.
@@ -96,6 +99,11 @@ pub fn load_experiment(scenario: &Scenario, data: Option<&Path>) -> Result<Exper
     )
 }
 
+/// Records of at most this many rows are held in memory once checked (8·(3 + m + n) + 1 bytes a
+/// row: 25 MB for a corner at this length) rather than parsed again at every pass; longer ones
+/// stream.
+pub const IN_MEMORY_ROWS: usize = 250_000;
+
 /// Runs one scenario end to end, streaming: the CSV is checked in one pass and read again by
 /// each estimator's pass (the bank's, the filter's), each output row is written as it is made,
 /// and only a thinned display copy is kept for the recording and the figures, so that memory
@@ -112,20 +120,25 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let data = data_path(&scenario, request.data.as_deref())?;
     let progress = Progress::start(request.progress, &scenario.path);
     let result = (|| {
-        let source = CsvSource::open_counted(
+        let (source, kept) = CsvSource::open_keeping(
             &data,
             scenario.receivers(),
             scenario.state_names(),
             progress.counter(),
+            request.in_memory_rows.unwrap_or(IN_MEMORY_ROWS),
         )?;
-        let memory = match request.smooth || request.refine {
-            true => Some(source.load()?),
-            false => None,
+        let loaded = kept.is_none() && (request.smooth || request.refine);
+        let memory = match (kept, loaded) {
+            (Some(kept), _) => Some(kept),
+            (None, true) => Some(source.load()?),
+            (None, false) => None,
         };
+        // The check, the bank's three passes (its path, its scored rows, its filters), the
+        // filter's, and the load for the smoother or the fit.
         let passes = match scenario.filter.search {
             Search::Off => 1,
             Search::Bank { .. } => 4,
-        } + u64::from(memory.is_some());
+        } + u64::from(loaded);
         progress.expect(source.rows() as u64 * (passes + 1));
         execute_streamed(
             request,
@@ -170,8 +183,12 @@ fn execute_streamed(
             scenario.receivers(),
             source.rows(),
         );
-        let rows: &dyn Rows = match memory {
-            Some(experiment) => experiment,
+        let counted = memory.map(|experiment| Counted {
+            rows: experiment,
+            counter: source.progress.clone(),
+        });
+        let rows: &dyn Rows = match &counted {
+            Some(counted) => counted,
             None => source,
         };
         let mut output = run_into(
@@ -288,6 +305,47 @@ struct Progress {
     total: Arc<AtomicU64>,
     done: Arc<std::sync::atomic::AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// A record in memory whose passes count the rows they read (for the progress bar).
+struct Counted<'a> {
+    rows: &'a Experiment,
+    counter: Arc<AtomicU64>,
+}
+
+impl Rows for Counted<'_> {
+    fn path(&self) -> &Path {
+        self.rows.path()
+    }
+    fn rows(&self) -> usize {
+        Rows::rows(self.rows)
+    }
+    fn receivers(&self) -> usize {
+        Rows::receivers(self.rows)
+    }
+    fn measured_rows(&self) -> usize {
+        self.rows.measured_rows()
+    }
+    fn rows_without_currents(&self) -> usize {
+        Rows::rows_without_currents(self.rows)
+    }
+    fn partial_rows(&self) -> usize {
+        self.rows.partial_rows()
+    }
+    fn missing_cells(&self) -> usize {
+        Rows::missing_cells(self.rows)
+    }
+    fn has_truth(&self) -> bool {
+        self.rows.has_truth()
+    }
+    fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error> {
+        self.rows.pass(&mut |k, row| {
+            if k % 1024 == 1023 {
+                self.counter.fetch_add(1024, Ordering::Relaxed);
+            }
+            visit(k, row)
+        })
+    }
 }
 
 /// The bars of the runs in progress, drawn together.

@@ -1,7 +1,9 @@
 //! Streamed runs (issue 11): `elocate run` reads the CSV in passes and writes each row as it is
-//! made; its outputs must be those of the same rows run in memory. The oracle is the in-memory
-//! [`run`] of the library (every table kept) through the in-memory sinks (`estimates_csv`,
-//! `run_summary`): byte-for-byte for the CSVs, number for number for `summary.json`.
+//! made; its outputs must be those of the same rows run in memory. Each case runs the CLI (a
+//! record this short is held in memory once checked), the same run streamed from the file
+//! (`in_memory_rows = 0`), and, as the oracle, the library's in-memory [`run`] (every table
+//! kept) through the in-memory sinks (`estimates_csv`, `run_summary`): byte for byte for the
+//! CSVs, number for number for `summary.json`.
 
 mod common;
 
@@ -14,6 +16,7 @@ use elocate::output::drawing::dead_reckoned_poses;
 use elocate::output::estimates_csv;
 use elocate::output::stream::{DISPLAY_ROWS, StreamSink};
 use elocate::output::summary::run_summary;
+use elocate::pipeline::{RunRequest, execute_run};
 use elocate::run::{Estimator, RecordSink, RunOptions, StepRecord, run};
 use elocate::scenario::Scenario;
 use serde_json::Value;
@@ -116,8 +119,37 @@ fn streamed_equals_in_memory(scenario: &str, fixture: &str, overrides: &[&str], 
         .args(&args)
         .assert()
         .success();
-
+    // The same run streamed (a record this short is otherwise held in memory once checked).
+    let streamed = dir.path().join("streamed");
     let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    execute_run(&RunRequest {
+        scenario: repo(scenario),
+        data: Some(data.clone()),
+        out: Some(streamed.clone()),
+        overrides: overrides.clone(),
+        smooth,
+        in_memory_rows: Some(0),
+        ..Default::default()
+    })
+    .unwrap();
+    for file in ["estimates.csv", "smoothed.csv"] {
+        if out.join(file).exists() {
+            let (a, b) = (
+                std::fs::read(out.join(file)).unwrap(),
+                std::fs::read(streamed.join(file)).unwrap(),
+            );
+            assert!(a == b, "{file}: the streamed run differs from the CLI's");
+        }
+    }
+    let summary = |dir: &Path| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+    };
+    agree(
+        &comparable(summary(&streamed)),
+        &comparable(summary(&out)),
+        "streamed summary",
+    );
+
     let scenario = Scenario::load(&repo(scenario), &overrides).unwrap();
     let experiment = read_experiment(&data, scenario.receivers(), scenario.state_names()).unwrap();
     let output = run(
