@@ -259,3 +259,67 @@ fn a_long_table_is_shown_thinned_with_exact_poses_and_written_whole() {
     let written = std::fs::read_to_string(dir.path().join("estimates.csv")).unwrap();
     assert_eq!(written.lines().count(), rows + 1);
 }
+
+/// A 200,000-row sphere record at 1 kHz circling the sphere, in `dir`.
+fn long_record(dir: &Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(repo("scenarios/sphere.toml")).unwrap();
+    let text: String = text
+        .lines()
+        .map(|line| match line {
+            l if l.starts_with("data =") => "data = \"long.csv\"".to_string(),
+            l if l.starts_with("dt =") => "dt = 0.001".to_string(),
+            l if l.starts_with("segments =") => {
+                "segments = [ { duration = 199.999, v = 0.02, omega = 0.1 } ]".to_string()
+            }
+            l => l.to_string(),
+        })
+        .map(|l| l + "\n")
+        .collect();
+    let toml = dir.join("long.toml");
+    std::fs::write(&toml, text).unwrap();
+    Command::cargo_bin("elocate")
+        .unwrap()
+        .args(["simulate", toml.to_str().unwrap(), "--out"])
+        .arg(dir.join("long.csv"))
+        .assert()
+        .success();
+    toml
+}
+
+#[test]
+fn a_run_longer_than_a_second_draws_a_progress_bar_on_a_terminal_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = long_record(dir.path());
+    // On a pipe: the run's report, and no bar.
+    let piped = Command::cargo_bin("elocate")
+        .unwrap()
+        .args(["run", toml.to_str().unwrap(), "--no-recording", "--out"])
+        .arg(dir.path().join("piped"))
+        .output()
+        .unwrap();
+    assert!(piped.status.success());
+    let stderr = String::from_utf8_lossy(&piped.stderr);
+    assert!(!stderr.contains("rows read"), "a bar on a pipe: {stderr}");
+    // On a terminal (a pseudo-terminal made by util-linux `script`), where it is installed.
+    if std::process::Command::new("script")
+        .arg("--version")
+        .output()
+        .is_err()
+    {
+        eprintln!("no `script`: the terminal half is skipped");
+        return;
+    }
+    let command = format!(
+        "{} run {} --no-recording --out {}",
+        env!("CARGO_BIN_EXE_elocate"),
+        toml.display(),
+        dir.path().join("terminal").display()
+    );
+    let terminal = std::process::Command::new("script")
+        .args(["-qec", &command, "/dev/null"])
+        .output()
+        .unwrap();
+    assert!(terminal.status.success());
+    let shown = String::from_utf8_lossy(&terminal.stdout);
+    assert!(shown.contains("rows read"), "no bar on a terminal: {shown}");
+}
