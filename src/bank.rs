@@ -146,7 +146,7 @@ pub fn mirror<const N: usize>(x: &SVector<f64, N>, offset: usize) -> SVector<f64
 /// Rows with any current, evenly thinned to at most `most`, as an experiment of their own with
 /// the sensor's pose at each.
 fn scored_rows(source: &dyn Rows, most: usize) -> Result<(Experiment, Vec<Pose>), Error> {
-    let stride = source.measured_rows().div_ceil(most.max(1)).max(1);
+    let stride = source.counts().measured_rows.div_ceil(most.max(1)).max(1);
     let m = source.receivers();
     let mut experiment = Experiment::empty(source.path(), m, false, Vec::new());
     let mut poses = Vec::new();

@@ -282,6 +282,19 @@ impl Row {
     }
 }
 
+/// What a record lacks and carries, counted over its rows.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// Rows with at least one current.
+    pub measured_rows: usize,
+    /// Rows with some, but not all, currents.
+    pub partial_rows: usize,
+    /// Missing current cells.
+    pub missing_cells: usize,
+    /// Whether the rows carry the true states.
+    pub has_truth: bool,
+}
+
 /// A record read from the start, as many times as an estimator needs: an [`Experiment`] in
 /// memory, or a [`CsvSource`] that parses its file again at every pass and holds no rows.
 pub trait Rows: Sync {
@@ -291,16 +304,8 @@ pub trait Rows: Sync {
     fn rows(&self) -> usize;
     /// Number of receivers m.
     fn receivers(&self) -> usize;
-    /// Rows with at least one current.
-    fn measured_rows(&self) -> usize;
-    /// Rows without any current (predicted only).
-    fn rows_without_currents(&self) -> usize;
-    /// Rows with some, but not all, currents.
-    fn partial_rows(&self) -> usize;
-    /// Missing current cells.
-    fn missing_cells(&self) -> usize;
-    /// Whether the rows carry the true states.
-    fn has_truth(&self) -> bool;
+    /// What the rows lack and carry.
+    fn counts(&self) -> Counts;
     /// Calls `visit(k, row)` for every row in order; stops at the first error.
     fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error>;
 }
@@ -404,20 +409,14 @@ impl Rows for Experiment {
     fn receivers(&self) -> usize {
         self.receivers
     }
-    fn measured_rows(&self) -> usize {
-        Experiment::rows(self) - Experiment::rows_without_currents(self)
-    }
-    fn rows_without_currents(&self) -> usize {
-        Experiment::rows_without_currents(self)
-    }
-    fn partial_rows(&self) -> usize {
-        self.missing() - Experiment::rows_without_currents(self)
-    }
-    fn missing_cells(&self) -> usize {
-        Experiment::missing_cells(self)
-    }
-    fn has_truth(&self) -> bool {
-        self.truth.is_some()
+    fn counts(&self) -> Counts {
+        let empty = Experiment::rows_without_currents(self);
+        Counts {
+            measured_rows: Experiment::rows(self) - empty,
+            partial_rows: self.missing() - empty,
+            missing_cells: Experiment::missing_cells(self),
+            has_truth: self.truth.is_some(),
+        }
     }
     fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error> {
         for k in 0..Experiment::rows(self) {
@@ -621,10 +620,7 @@ pub struct CsvSource {
     receivers: usize,
     states: Vec<&'static str>,
     rows: usize,
-    measured_rows: usize,
-    partial_rows: usize,
-    missing_cells: usize,
-    has_truth: bool,
+    counts: Counts,
     /// Columns that were ignored.
     pub ignored: Vec<String>,
     /// Rows read over every pass so far (for a progress bar).
@@ -667,10 +663,7 @@ impl CsvSource {
             receivers,
             states: states.to_vec(),
             rows: 0,
-            measured_rows: 0,
-            partial_rows: 0,
-            missing_cells: 0,
-            has_truth: false,
+            counts: Counts::default(),
             ignored: Vec::new(),
             progress,
         };
@@ -705,10 +698,12 @@ impl CsvSource {
                 other => InputError::at(Location::WholeFile(path.to_path_buf()), other.to_string()),
             })?;
         source.rows = rows;
-        source.measured_rows = measured;
-        source.partial_rows = partial;
-        source.missing_cells = cells;
-        source.has_truth = layout.with_truth;
+        source.counts = Counts {
+            measured_rows: measured,
+            partial_rows: partial,
+            missing_cells: cells,
+            has_truth: layout.with_truth,
+        };
         source.ignored = layout.ignored;
         if let Some(experiment) = kept.as_mut() {
             experiment.ignored = source.ignored.clone();
@@ -743,7 +738,7 @@ impl CsvSource {
         let mut experiment = Experiment::empty(
             &self.path,
             self.receivers,
-            self.has_truth,
+            self.counts.has_truth,
             self.ignored.clone(),
         );
         let n = self.states.len();
@@ -765,20 +760,8 @@ impl Rows for CsvSource {
     fn receivers(&self) -> usize {
         self.receivers
     }
-    fn measured_rows(&self) -> usize {
-        self.measured_rows
-    }
-    fn rows_without_currents(&self) -> usize {
-        self.rows - self.measured_rows
-    }
-    fn partial_rows(&self) -> usize {
-        self.partial_rows
-    }
-    fn missing_cells(&self) -> usize {
-        self.missing_cells
-    }
-    fn has_truth(&self) -> bool {
-        self.has_truth
+    fn counts(&self) -> Counts {
+        self.counts
     }
     fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error> {
         let (count, _) = self.read(visit)?;

@@ -3,7 +3,7 @@
 //! folder, all renamed into place only once every part has succeeded.
 
 use crate::error::{Error, InputError, Location};
-use crate::experiment::{CsvSource, Experiment, Row, Rows, read_experiment};
+use crate::experiment::{Counts, CsvSource, Experiment, Row, Rows, read_experiment};
 use crate::output::stream::{StreamSink, summaries_of};
 use crate::output::summary::{RunSummary, SummaryBuilder, run_summary_of};
 use crate::output::{StagedFiles, Summary, plots, recording};
@@ -323,20 +323,8 @@ impl Rows for Counted<'_> {
     fn receivers(&self) -> usize {
         Rows::receivers(self.rows)
     }
-    fn measured_rows(&self) -> usize {
-        self.rows.measured_rows()
-    }
-    fn rows_without_currents(&self) -> usize {
-        Rows::rows_without_currents(self.rows)
-    }
-    fn partial_rows(&self) -> usize {
-        self.rows.partial_rows()
-    }
-    fn missing_cells(&self) -> usize {
-        Rows::missing_cells(self.rows)
-    }
-    fn has_truth(&self) -> bool {
-        self.rows.has_truth()
+    fn counts(&self) -> Counts {
+        self.rows.counts()
     }
     fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error> {
         self.rows.pass(&mut |k, row| {

@@ -185,10 +185,11 @@ pub struct MissingCounts {
 impl MissingCounts {
     /// The counts of a record.
     pub fn of(record: &dyn Rows) -> Self {
+        let counts = record.counts();
         Self {
-            rows: record.rows_without_currents(),
-            partial_rows: record.partial_rows(),
-            cells: record.missing_cells(),
+            rows: record.rows() - counts.measured_rows,
+            partial_rows: counts.partial_rows,
+            cells: counts.missing_cells,
         }
     }
 }
@@ -363,14 +364,7 @@ fn padded<const N: usize>(x: &SVector<f64, N>) -> [f64; MAX_STATES] {
 /// A row's currents with zeros in the missing cells and which receivers are present; `None`
 /// when no receiver is.
 pub(crate) fn present_in<const M: usize>(row: &Row) -> Option<(SVector<f64, M>, [bool; M])> {
-    let cells = &row.cells[..M];
-    let mask: [bool; M] = std::array::from_fn(|j| cells[j].is_finite());
-    mask.iter().any(|p| *p).then(|| {
-        (
-            SVector::<f64, M>::from_fn(|j, _| if mask[j] { cells[j] } else { 0.0 }),
-            mask,
-        )
-    })
+    present_cells(&row.cells[..M])
 }
 
 /// Row k's currents with zeros in the missing cells and which receivers are present; `None`
@@ -379,7 +373,12 @@ pub(crate) fn present<const M: usize>(
     experiment: &Experiment,
     k: usize,
 ) -> Option<(SVector<f64, M>, [bool; M])> {
-    let cells = experiment.cells(k);
+    present_cells(experiment.cells(k))
+}
+
+/// The m currents of `cells` (NaN where missing) with zeros in the missing cells, and which
+/// receivers are present; `None` when none is.
+fn present_cells<const M: usize>(cells: &[f64]) -> Option<(SVector<f64, M>, [bool; M])> {
     let mask: [bool; M] = std::array::from_fn(|j| cells[j].is_finite());
     mask.iter().any(|p| *p).then(|| {
         (
