@@ -15,9 +15,8 @@ use crate::experiment::{Experiment, Row, Rows, pass_with_next};
 use crate::filter::{FilterError, Ukf};
 use crate::model::{Pose, wrap_angle};
 use crate::refine::{self, Record};
-use crate::run::{filter_row, present};
 use crate::scene::domain::MIN_RADIUS;
-use crate::world::{PathSummary, StaticWorld, pass_with_poses};
+use crate::world::{PathSummary, StaticWorld, filter_row, pass_with_poses};
 use nalgebra::{DMatrix, DVector, SVector, Vector2};
 use rayon::prelude::*;
 
@@ -323,7 +322,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     };
     let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> = (0..experiment.rows())
         .filter_map(|k| {
-            present::<M>(&experiment, k).map(|(z, mask)| {
+            experiment.present::<M>(k).map(|(z, mask)| {
                 let weights =
                     SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
                 (k, z, weights)

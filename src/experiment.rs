@@ -4,8 +4,8 @@
 //! the receivers that are present, and a row with none only predicts.
 
 use crate::error::{Error, InputError, Location};
-use crate::run::MAX_STATES;
-use crate::scenario::MAX_RECEIVERS;
+use crate::model::MAX_RECEIVERS;
+use nalgebra::SVector;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
@@ -259,6 +259,20 @@ fn csv_error(path: &Path, e: csv::Error) -> InputError {
     )
 }
 
+/// Row indices of a record of `rows` rows, evenly thinned to at most `max_frames` (and its
+/// last row): where the scene is drawn and the bank keeps its hypotheses' tracks.
+pub fn frame_rows(rows: usize, max_frames: usize) -> Vec<usize> {
+    let stride = rows.div_ceil(max_frames.max(1)).max(1);
+    let mut frames: Vec<usize> = (0..rows).step_by(stride).collect();
+    if rows > 0 && frames.last() != Some(&(rows - 1)) {
+        frames.push(rows - 1);
+    }
+    frames
+}
+
+/// Most states a scene may have (a row's truth holds up to this many).
+pub const MAX_STATES: usize = 8;
+
 /// One row of an input CSV: the controls, the currents (a missing cell is NaN) and, when the
 /// CSV has them, the true states.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -280,6 +294,24 @@ impl Row {
     pub fn currents(&self, m: usize) -> &[f64] {
         &self.cells[..m]
     }
+
+    /// The row's m currents with zeros in the missing cells, and which receivers are present;
+    /// `None` when none is.
+    pub fn present<const M: usize>(&self) -> Option<(SVector<f64, M>, [bool; M])> {
+        present_cells(&self.cells[..M])
+    }
+}
+
+/// The m currents of `cells` (NaN where missing) with zeros in the missing cells, and which
+/// receivers are present; `None` when none is.
+fn present_cells<const M: usize>(cells: &[f64]) -> Option<(SVector<f64, M>, [bool; M])> {
+    let mask: [bool; M] = std::array::from_fn(|j| cells[j].is_finite());
+    mask.iter().any(|p| *p).then(|| {
+        (
+            SVector::<f64, M>::from_fn(|j, _| if mask[j] { cells[j] } else { 0.0 }),
+            mask,
+        )
+    })
 }
 
 /// What a record lacks and carries, counted over its rows.
@@ -331,6 +363,12 @@ pub fn pass_with_next(rows: &dyn Rows, visit: &mut StepVisit<'_>) -> Result<(), 
 }
 
 impl Experiment {
+    /// Row k's m currents with zeros in the missing cells, and which receivers are present;
+    /// `None` when none is.
+    pub fn present<const M: usize>(&self, k: usize) -> Option<(SVector<f64, M>, [bool; M])> {
+        present_cells(self.cells(k))
+    }
+
     /// Row k as a [`Row`].
     pub fn row(&self, k: usize) -> Row {
         let mut cells = [f64::NAN; MAX_RECEIVERS];

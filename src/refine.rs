@@ -54,7 +54,7 @@ impl<const M: usize> Record<'_, M> {
             .flatten()
             .chain(listed.into_iter().flatten())
             .filter_map(|k| {
-                crate::run::present::<M>(self.experiment, k).map(|(z, mask)| {
+                self.experiment.present::<M>(k).map(|(z, mask)| {
                     let weights =
                         SVector::<f64, M>::from_fn(
                             |j, _| if mask[j] { self.inv_sd[j] } else { 0.0 },

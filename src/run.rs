@@ -6,17 +6,16 @@
 use crate::bank::{self, Origin, Spread, Start, Verdict};
 use crate::error::{Error, InputError, Location};
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
-use crate::filter::{FilterError, Innovation, Prediction, SmootherStep, System, Ukf, rts_smooth};
+use crate::filter::{SmootherStep, System, Ukf, rts_smooth};
 use crate::model::wrap_angle;
 use crate::refine::{self, Record, center_covariance};
 use crate::scenario::{MAX_RECEIVERS, Scenario, Search};
-use crate::scene::{Control, Scene};
-use crate::world::{PathSummary, StaticWorld, dead_reckon};
+use crate::scene::Scene;
+use crate::world::{PathSummary, StaticWorld, dead_reckon, filter_row};
 use nalgebra::{SMatrix, SVector};
 use std::time::Instant;
 
-/// Most states a scene may have.
-pub const MAX_STATES: usize = 8;
+pub use crate::experiment::MAX_STATES;
 
 /// Most rows of a hypothesis's track kept for drawing (the recording's scene frames).
 pub const TRACK_FRAMES: usize = 200;
@@ -361,74 +360,6 @@ fn padded<const N: usize>(x: &SVector<f64, N>) -> [f64; MAX_STATES] {
     s
 }
 
-/// A row's currents with zeros in the missing cells and which receivers are present; `None`
-/// when no receiver is.
-pub(crate) fn present_in<const M: usize>(row: &Row) -> Option<(SVector<f64, M>, [bool; M])> {
-    present_cells(&row.cells[..M])
-}
-
-/// Row k's currents with zeros in the missing cells and which receivers are present; `None`
-/// when no receiver is.
-pub(crate) fn present<const M: usize>(
-    experiment: &Experiment,
-    k: usize,
-) -> Option<(SVector<f64, M>, [bool; M])> {
-    present_cells(experiment.cells(k))
-}
-
-/// The m currents of `cells` (NaN where missing) with zeros in the missing cells, and which
-/// receivers are present; `None` when none is.
-fn present_cells<const M: usize>(cells: &[f64]) -> Option<(SVector<f64, M>, [bool; M])> {
-    let mask: [bool; M] = std::array::from_fn(|j| cells[j].is_finite());
-    mask.iter().any(|p| *p).then(|| {
-        (
-            SVector::<f64, M>::from_fn(|j, _| if mask[j] { cells[j] } else { 0.0 }),
-            mask,
-        )
-    })
-}
-
-/// One row of the filter (SPEC §4): update with the row's currents (or predict the measurement
-/// of a missing row), keep the posterior, then predict to the next row, at `next_t`, with the
-/// row's controls. Returns the innovation, the posterior x_k and P_k, and the prediction (none
-/// for the last row).
-#[allow(clippy::type_complexity)]
-pub(crate) fn filter_row<const N: usize, const M: usize, S>(
-    ukf: &mut Ukf<N, M>,
-    system: &S,
-    row: &Row,
-    next_t: Option<f64>,
-    process_sd: &SVector<f64, N>,
-) -> Result<
-    (
-        Innovation<M>,
-        SVector<f64, N>,
-        SMatrix<f64, N, N>,
-        Option<Prediction<N>>,
-    ),
-    FilterError,
->
-where
-    S: System<N, M, Control = Control>,
-{
-    let innovation = match present_in::<M>(row) {
-        Some((z, mask)) => ukf.update_present(system, &z, &mask)?,
-        None => ukf.predict_measurement(system)?,
-    };
-    let (x, p) = (ukf.x, ukf.p);
-    let prediction = match next_t {
-        Some(next) => {
-            let control = Control {
-                v: row.v,
-                omega: row.omega,
-            };
-            Some(ukf.predict(system, &control, next - row.t, process_sd)?)
-        }
-        None => None,
-    };
-    Ok((innovation, x, p, prediction))
-}
-
 /// (x − truth)ᵀ P⁻¹ (x − truth), angles wrapped; `None` without truth or for a singular P.
 fn nees<const N: usize, const M: usize, S: System<N, M>>(
     system: &S,
@@ -455,7 +386,7 @@ fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     nis: Option<f64>,
 ) -> StepRecord {
     // The row's currents as measured, a missing cell as NaN (sinks skip it; none is written).
-    let measured = present_in::<M>(row).map(|_| {
+    let measured = row.present::<M>().map(|_| {
         let mut m = [0.0; MAX_RECEIVERS];
         m[..M].copy_from_slice(&row.cells[..M]);
         m
@@ -500,7 +431,7 @@ fn residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system.project(&mut projected);
     match system.observe(&projected) {
         Some(h) => {
-            let nis = present_in::<M>(row).map(|(z, mask)| {
+            let nis = row.present::<M>().map(|(z, mask)| {
                 let weights =
                     SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
                 (z - h).component_mul(&weights).norm_squared()
@@ -612,7 +543,7 @@ where
         sd: SVector::from_column_slice(&settings.initial_sd),
         origin: Origin::Initial,
     });
-    let frames = crate::output::drawing::frame_rows(rows, TRACK_FRAMES);
+    let frames = crate::experiment::frame_rows(rows, TRACK_FRAMES);
 
     let (start, verdict) = match settings.search {
         Search::Off => {

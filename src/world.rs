@@ -6,10 +6,10 @@
 
 use crate::error::Error;
 use crate::experiment::{Row, Rows, pass_with_next};
-use crate::filter::System;
+use crate::filter::{FilterError, Innovation, Prediction, System, Ukf};
 use crate::model::{Pose, unicycle_step};
 use crate::scene::Control;
-use nalgebra::{SVector, Vector2};
+use nalgebra::{SMatrix, SVector, Vector2};
 
 /// A scene whose world is static: its state at any row follows from its state at the first row
 /// (the world, expressed in the sensor frame of the first row) and the sensor's pose there.
@@ -125,4 +125,45 @@ impl PathSummary {
         })?;
         Ok(summary)
     }
+}
+
+/// One row of the filter (SPEC §4): update with the row's currents (or predict the measurement
+/// of a missing row), keep the posterior, then predict to the next row, at `next_t`, with the
+/// row's controls. Returns the innovation, the posterior x_k and P_k, and the prediction (none
+/// for the last row).
+#[allow(clippy::type_complexity)]
+pub(crate) fn filter_row<const N: usize, const M: usize, S>(
+    ukf: &mut Ukf<N, M>,
+    system: &S,
+    row: &Row,
+    next_t: Option<f64>,
+    process_sd: &SVector<f64, N>,
+) -> Result<
+    (
+        Innovation<M>,
+        SVector<f64, N>,
+        SMatrix<f64, N, N>,
+        Option<Prediction<N>>,
+    ),
+    FilterError,
+>
+where
+    S: System<N, M, Control = Control>,
+{
+    let innovation = match row.present::<M>() {
+        Some((z, mask)) => ukf.update_present(system, &z, &mask)?,
+        None => ukf.predict_measurement(system)?,
+    };
+    let (x, p) = (ukf.x, ukf.p);
+    let prediction = match next_t {
+        Some(next) => {
+            let control = Control {
+                v: row.v,
+                omega: row.omega,
+            };
+            Some(ukf.predict(system, &control, next - row.t, process_sd)?)
+        }
+        None => None,
+    };
+    Ok((innovation, x, p, prediction))
 }

@@ -3,9 +3,11 @@
 //! R_ab = K_00 − K_a0 − K_0b + K_ab. The reduction is linear, so the terms add in R as they do in K.
 
 use super::geometry::{Corner, Electrode, ObjectConductivity, Probe, Sphere};
-use super::measurement::MAX_MULTIPOLE_ORDER;
 use nalgebra::{SMatrix, Vector2};
 use std::f64::consts::PI;
+
+/// Largest supported `multipole_order`.
+pub const MAX_MULTIPOLE_ORDER: usize = 64;
 
 /// Reduces a symmetric kernel given pairwise, `pair(e_i, e_j, i == j)`, to
 /// R_ab = K_00 − K_a0 − K_0b + K_ab over the per-electrode data `emitter` and `receivers`.

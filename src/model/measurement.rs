@@ -8,8 +8,7 @@ use super::kernel::{
 };
 use nalgebra::{SMatrix, SVector};
 
-/// Largest supported `multipole_order`.
-pub const MAX_MULTIPOLE_ORDER: usize = 64;
+pub use super::kernel::MAX_MULTIPOLE_ORDER;
 
 /// Receiver currents I = R⁻¹ (U·1) of a resistance matrix R (A, collected, positive);
 /// `None` when R is not positive definite.

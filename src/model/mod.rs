@@ -13,6 +13,9 @@ pub use kernel::{free_space_resistance, sphere_resistance, wall_resistance};
 pub use measurement::{MAX_MULTIPOLE_ORDER, MeasurementModel, currents_from_resistance};
 pub use motion::{Pose, unicycle_step};
 
+/// Most receivers a probe may have (the filter is compiled for 1..=MAX_RECEIVERS).
+pub const MAX_RECEIVERS: usize = kernel::MAX_ELECTRODES - 1;
+
 /// Wraps an angle to (−π, π]: `a − 2π ⌈(a − π) / 2π⌉`.
 ///
 /// ```

@@ -121,15 +121,7 @@ pub fn as_point(v: Vector2<f64>) -> Point {
     point(v)
 }
 
-/// Row indices to draw the scene at: every row up to `max_frames`, evenly thinned beyond.
-pub fn frame_rows(rows: usize, max_frames: usize) -> Vec<usize> {
-    let stride = rows.div_ceil(max_frames.max(1)).max(1);
-    let mut frames: Vec<usize> = (0..rows).step_by(stride).collect();
-    if rows > 0 && frames.last() != Some(&(rows - 1)) {
-        frames.push(rows - 1);
-    }
-    frames
-}
+pub use crate::experiment::frame_rows;
 
 /// Two-sided 95 % bounds of a χ² variable with `dof` degrees of freedom (Wilson–Hilferty):
 /// q_p ≈ k (1 − 2/(9k) + z_p √(2/(9k)))³ with z = ∓1.959964.

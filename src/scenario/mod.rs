@@ -17,8 +17,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 use toml::Spanned;
 
-/// Most receivers a probe may have (the filter is compiled for 1..=MAX_RECEIVERS).
-pub const MAX_RECEIVERS: usize = crate::model::kernel::MAX_ELECTRODES - 1;
+pub use crate::model::MAX_RECEIVERS;
 
 /// Most rows `elocate simulate` writes (10⁷ rows is about 2 GB of CSV).
 pub const MAX_SIMULATED_ROWS: usize = 10_000_000;
