@@ -52,6 +52,9 @@ pub enum Origin {
     Mirror,
     /// A cell of the static-world grid.
     Grid,
+    /// The static-world fit of the whole record from the best hypothesis (the final filter's
+    /// start when the object's contrast is estimated).
+    Refined,
 }
 
 impl Origin {
@@ -61,6 +64,27 @@ impl Origin {
             Self::Initial => "initial",
             Self::Mirror => "mirror",
             Self::Grid => "grid",
+            Self::Refined => "refined",
+        }
+    }
+}
+
+impl<const N: usize> Start<N> {
+    /// A filter's start at a static-world fit: its world at the first row, with three times the
+    /// fit's σ (at least 1 mm, or 5 mrad for an angle).
+    pub fn from_fit<const M: usize, S: StaticWorld<N, M>>(
+        system: &S,
+        fit: &refine::Fit<N>,
+        origin: Origin,
+    ) -> Self {
+        let sd = SVector::<f64, N>::from_fn(|i, _| {
+            let floor = if system.is_angle(i) { 5e-3 } else { 1e-3 };
+            (3.0 * fit.covariance[(i, i)].max(0.0).sqrt()).max(floor)
+        });
+        Self {
+            x: fit.x0,
+            sd,
+            origin,
         }
     }
 }
@@ -475,15 +499,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             let fit = refine::fit_within(system, &record, &x, CELL_ITERATIONS).ok();
             match fit {
                 Some(fit) if fit.x0[o + 2] <= spread.radius_range.1 => {
-                    let sd = SVector::<f64, N>::from_fn(|i, _| {
-                        let floor = if system.is_angle(i) { 5e-3 } else { 1e-3 };
-                        (3.0 * fit.covariance[(i, i)].max(0.0).sqrt()).max(floor)
-                    });
-                    let start = Start {
-                        x: fit.x0,
-                        sd,
-                        origin: Origin::Grid,
-                    };
+                    let start = Start::from_fit(system, &fit, Origin::Grid);
                     (fit.cost, start, system.center(&fit.x0))
                 }
                 _ => {

@@ -139,6 +139,9 @@ pub struct SearchReport {
     /// The runner-up at another place: its index in `hypotheses`, its distance from the best (m)
     /// and its log-likelihood deficit (nats).
     pub runner_up: Option<(usize, f64, f64)>,
+    /// Where the final filter started: the best hypothesis's start, or (with the contrast
+    /// estimated) the fit of the whole record from it.
+    pub filter_start: Origin,
 }
 
 /// The static-world refinement, as reported.
@@ -545,7 +548,7 @@ where
     });
     let frames = crate::experiment::frame_rows(rows, TRACK_FRAMES);
 
-    let (start, verdict) = match settings.search {
+    let (start, verdict, last_pose) = match settings.search {
         Search::Off => {
             let start = given.ok_or_else(|| {
                 InputError::at(
@@ -553,7 +556,7 @@ where
                     "filter.search = \"off\" needs the object's filter.initial",
                 )
             })?;
-            (start, None)
+            (start, None, None)
         }
         Search::Bank { size } => {
             let path = PathSummary::of(source)?;
@@ -596,10 +599,24 @@ where
                 given.as_ref(),
                 &path.last,
             )?;
-            (verdict.outcomes[0].start, Some(verdict))
+            (verdict.outcomes[0].start, Some(verdict), Some(path.last))
         }
     };
 
+    // With the contrast estimated, the filter alone drifts along the valley of equal χa³ (at L = 1
+    // only χa³ is seen; the higher multipoles of a close pass separate χ from a, but a filter
+    // that has settled on the wrong χ barely moves off it). The whole record does separate
+    // them: the best hypothesis's world is fitted to every row (the maximum-likelihood static
+    // world), and the filter starts there. (The filters' own log-likelihoods cannot choose:
+    // process noise on a lets a filter trade a for χ over time and fit the rows better while
+    // its χ is wrong.) A record longer than the in-memory limit keeps the bank's start.
+    let start = match (&verdict, last_pose, system.contrast_index(), run.memory) {
+        (Some(verdict), Some(last), Some(_), Some(experiment)) => {
+            refined_start(system, experiment, &inv_sd, &verdict.outcomes[0].last, &last)
+                .unwrap_or(start)
+        }
+        _ => start,
+    };
     let keep = options.smooth || options.refine;
     let pass = filter_pass(system, &template, &start, &q, source, keep, &frames, sink)?;
     let mut steps = pass.steps;
@@ -650,7 +667,9 @@ where
     let search = match &verdict {
         Some(verdict) => {
             hypothesis_tables(system, verdict, &frames, &pass.frame_rows, sink)?;
-            Some(search_report(system, verdict, &frames, source))
+            let mut report = search_report(system, verdict, &frames, source);
+            report.filter_start = start.origin;
+            Some(report)
         }
         None => None,
     };
@@ -679,6 +698,26 @@ where
         electrodes: scenario.electrodes.clone(),
         display_poses: None,
     })
+}
+
+/// The final filter's start at the static-world fit of the whole record from `last`, the best
+/// hypothesis's state at the last row (`last_pose`); `None` when the record cannot be fitted.
+fn refined_start<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+    system: &S,
+    experiment: &Experiment,
+    inv_sd: &SVector<f64, M>,
+    last: &SVector<f64, N>,
+    last_pose: &crate::model::Pose,
+) -> Option<Start<N>> {
+    let poses = dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
+    let record = Record {
+        poses: &poses,
+        experiment,
+        inv_sd: *inv_sd,
+        rows: None,
+    };
+    let fit = refine::fit(system, &record, &system.transport_back(last, last_pose)).ok()?;
+    Some(Start::from_fit(system, &fit, Origin::Refined))
 }
 
 /// Why the refinement stopped: the record could not be fitted (the run goes on without it), or
@@ -783,6 +822,7 @@ fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     let best = &verdict.outcomes[0];
     SearchReport {
         hypotheses,
+        filter_start: best.start.origin,
         ambiguous: verdict.ambiguous,
         runner_up: verdict.runner_up.map(|i| {
             let h = &verdict.outcomes[i];

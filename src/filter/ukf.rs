@@ -189,7 +189,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
 
     fn projected<S: System<N, M>>(&mut self, system: &S, x: &SVector<f64, N>) -> SVector<f64, N> {
         let mut copy = *x;
-        if system.project(&mut copy) {
+        if system.project_for_observe(&mut copy) {
             self.projections += 1;
         }
         copy
@@ -249,7 +249,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
                 for sign in [1.0, -1.0] {
                     let point = self.x + offsets.column(i) * sign;
                     let mut projected = point;
-                    if system.project(&mut projected) {
+                    if system.project_for_observe(&mut projected) {
                         for (s, d) in shift.iter_mut().zip((projected - point).iter()) {
                             if d.abs() > s.abs() {
                                 *s = *d;

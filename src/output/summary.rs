@@ -545,6 +545,7 @@ pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) 
                 })
                 .collect();
             object.insert("hypotheses".into(), Value::Array(hypotheses));
+            object.insert("filter_start".into(), json!(search.filter_start.name()));
             object.insert("ambiguous".into(), json!(search.ambiguous));
             if let Some((index, distance, deficit)) = search.runner_up {
                 object.insert(
