@@ -1,10 +1,10 @@
 //! Criterion benchmarks (`cargo bench`): one UKF step (update + predict) of the sphere scene at
 //! L = 1 and L = 8 and of the corner scene at L = 8; a full run of a 25,001-row corner record
 //! (25 s at 1 kHz) with and without the recording; sweep throughput at 1 and 2 jobs; the bank
-//! of hypotheses against the single filter on each bundled scenario; and the static-world
-//! refinement of the corner fixture.
+//! of hypotheses against the single filter on each bundled scenario; a 1,000-run sweep of the
+//! corner fixture (runs/s); and the static-world refinement of the corner fixture.
 
-use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BatchSize, Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
 use elocate::filter::{System, Ukf};
 use elocate::model::MeasurementModel;
 use elocate::output::experiment_csv;
@@ -142,6 +142,33 @@ fn sweeps(c: &mut Criterion) {
     group.finish();
 }
 
+/// A 1,000-run in-process sweep of the 2,501-row corner fixture at L = 1 with the single filter
+/// (`search = "off"`, `measurement_sd` varied over 1,000 values), on the default rayon pool:
+/// runs/s, to set beside one filter's own cost (`bank_vs_single/corner_off`), since a sweep
+/// reads, filters and summarises each run in process.
+fn sweep_1000(c: &mut Criterion) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/corner.toml");
+    let plan = elocate::sweep::SweepPlan::new(
+        &path,
+        &[elocate::sweep::parse_axis("filter.measurement_sd=1.9e-7:2.1e-7:1000").expect("axis")],
+        None,
+        &[],
+        &["filter.search=off".to_string()],
+        None,
+    )
+    .expect("plan");
+    assert_eq!(plan.variants.len(), 1000);
+    let mut group = c.benchmark_group("sweep_1000");
+    group.sample_size(10);
+    group.sampling_mode(SamplingMode::Flat);
+    group.measurement_time(std::time::Duration::from_secs(60));
+    group.throughput(Throughput::Elements(1000));
+    group.bench_function("corner_off", |b| {
+        b.iter(|| elocate::sweep::execute(&plan, false))
+    });
+    group.finish();
+}
+
 /// The bank of hypotheses against the single filter (`search = "off"`) on each bundled scenario,
 /// in process (parse and filter, no outputs): the budget is 10× one filter.
 fn bank_against_single_filter(c: &mut Criterion) {
@@ -198,6 +225,7 @@ criterion_group!(
     ukf_steps,
     full_runs,
     sweeps,
+    sweep_1000,
     bank_against_single_filter,
     refinement
 );

@@ -611,10 +611,14 @@ where
     // process noise on a lets a filter trade a for χ over time and fit the rows better while
     // its χ is wrong.) A record longer than the in-memory limit keeps the bank's start.
     let start = match (&verdict, last_pose, system.contrast_index(), run.memory) {
-        (Some(verdict), Some(last), Some(_), Some(experiment)) => {
-            refined_start(system, experiment, &inv_sd, &verdict.outcomes[0].last, &last)
-                .unwrap_or(start)
-        }
+        (Some(verdict), Some(last), Some(_), Some(experiment)) => refined_start(
+            system,
+            experiment,
+            &inv_sd,
+            &verdict.outcomes[0].last,
+            &last,
+        )
+        .unwrap_or(start),
         _ => start,
     };
     let keep = options.smooth || options.refine;
@@ -700,6 +704,10 @@ where
     })
 }
 
+/// The largest |corr(a, χ)| at which a record is taken to separate the contrast from the radius
+/// (beyond it the run warns that it cannot).
+pub const SEPARATED_CORRELATION: f64 = 0.95;
+
 /// The final filter's start at the static-world fit of the whole record from `last`, the best
 /// hypothesis's state at the last row (`last_pose`); `None` when the record cannot be fitted.
 fn refined_start<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
@@ -716,8 +724,14 @@ fn refined_start<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         inv_sd: *inv_sd,
         rows: None,
     };
+    // A record that cannot separate χ from a (at L = 1 only χa³ is seen) has a singular or
+    // nearly singular Fisher information: the fit fails, or leaves χ's σ wider than half its
+    // range, and the bank's start stands.
     let fit = refine::fit(system, &record, &system.transport_back(last, last_pose)).ok()?;
-    Some(Start::from_fit(system, &fit, Origin::Refined))
+    let c = system.contrast_index()?;
+    let (lo, hi) = crate::scene::systems::CONTRAST_RANGE;
+    let sd_chi = fit.covariance[(c, c)].max(0.0).sqrt();
+    (sd_chi <= 0.5 * (hi - lo)).then(|| Start::from_fit(system, &fit, Origin::Refined))
 }
 
 /// Why the refinement stopped: the record could not be fitted (the run goes on without it), or

@@ -49,6 +49,7 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
         [
             "ambiguous",
             "consistency",
+            "filter_start",
             "final",
             "final_error",
             "final_sd",

@@ -29,15 +29,6 @@ pub trait System<const N: usize, const M: usize> {
         false
     }
 
-    /// Brings a sigma point into the domain where [`System::observe`] is evaluated, in place;
-    /// `true` if it moved. That domain may be wider than the physical one that
-    /// [`System::project`] keeps the estimate in, where h continues smoothly past a physical
-    /// bound: clamping the sigma points of an estimate at such a bound would bias the update
-    /// away from it. By default, the physical domain.
-    fn project_for_observe(&self, x: &mut SVector<f64, N>) -> bool {
-        self.project(x)
-    }
-
     /// Whether state component `i` is an angle, whose residuals and means wrap to (−π, π].
     fn is_angle(&self, _i: usize) -> bool {
         false

@@ -65,6 +65,11 @@ pub struct Ukf<const N: usize, const M: usize> {
     pub projections: u64,
     /// How many times a covariance was repaired.
     pub repairs: u64,
+    /// The last P factored and its lower Cholesky factor: a posterior's factor (made to check
+    /// it) is the one the next prediction draws its sigma points from, and a prediction's the
+    /// one the next update draws from. Keyed by P itself, so that a P set from outside (a new
+    /// start) is never given a stale factor.
+    factored: Option<(SMatrix<f64, N, N>, SMatrix<f64, N, N>)>,
 }
 
 /// c + W Σ_i wrap?(X_i − c) over the ±i columns, the weighted mean written relative to the
@@ -123,6 +128,14 @@ fn symmetrize<const N: usize>(p: &mut SMatrix<f64, N, N>) {
     *p = (*p + p.transpose()) * 0.5;
 }
 
+/// Bitwise equality (a signed zero is not the other zero), so that a cached factor is exactly
+/// the one that would be computed.
+fn same_bits<const N: usize>(a: &SMatrix<f64, N, N>, b: &SMatrix<f64, N, N>) -> bool {
+    a.iter()
+        .zip(b.iter())
+        .all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
 fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
     m.iter().all(|v| v.is_finite())
 }
@@ -142,6 +155,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
             rm,
             projections: 0,
             repairs: 0,
+            factored: None,
         }
     }
 
@@ -151,6 +165,17 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     /// of mixed units (var a ≈ 10⁻⁸ m² beside var θ ≈ 10⁻² rad²) are each repaired at their own
     /// scale; the repaired P replaces it.
     fn factor(&mut self, which: &'static str) -> Result<SMatrix<f64, N, N>, FilterError> {
+        if let Some((p, l)) = &self.factored
+            && same_bits(p, &self.p)
+        {
+            return Ok(*l);
+        }
+        let l = self.factor_afresh(which)?;
+        self.factored = Some((self.p, l));
+        Ok(l)
+    }
+
+    fn factor_afresh(&mut self, which: &'static str) -> Result<SMatrix<f64, N, N>, FilterError> {
         if !all_finite(&self.p) {
             return Err(FilterError::CovarianceNotFinite(which));
         }
@@ -189,7 +214,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
 
     fn projected<S: System<N, M>>(&mut self, system: &S, x: &SVector<f64, N>) -> SVector<f64, N> {
         let mut copy = *x;
-        if system.project_for_observe(&mut copy) {
+        if system.project(&mut copy) {
             self.projections += 1;
         }
         copy
@@ -249,7 +274,7 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
                 for sign in [1.0, -1.0] {
                     let point = self.x + offsets.column(i) * sign;
                     let mut projected = point;
-                    if system.project_for_observe(&mut projected) {
+                    if system.project(&mut projected) {
                         for (s, d) in shift.iter_mut().zip((projected - point).iter()) {
                             if d.abs() > s.abs() {
                                 *s = *d;

@@ -503,7 +503,7 @@ pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) 
                 "a_chi_correlation": correlation,
             }),
         );
-        if correlation.abs() > 0.95 {
+        if correlation.abs() > crate::run::SEPARATED_CORRELATION {
             warnings.push(format!(
                 "the record cannot separate chi from a: their final correlation is {correlation:.3}, so only chi·a³ is determined; a closer pass, or multipole_order > 1 with the object near the probe, separates them"
             ));

@@ -48,26 +48,12 @@ fn scene_currents<const N: usize, const M: usize>(
     }
 }
 
-/// The contrasts at which h is evaluated for a sigma point: κ_l = −3lχ / (2l + 1 + (l − 1)χ)
-/// stays finite and smooth for χ > −(2l + 1)/(l − 1) (−2.05 at l = 64), so the model continues
-/// past the physical bounds, and a perfect conductor (χ = 1, on the bound) is not pulled inside
-/// by clamped sigma points.
-pub const OBSERVED_CONTRAST_RANGE: (f64, f64) = (-1.5, 2.0);
-
 /// Keeps the contrast state (index `contrast`, if the scene has one) inside [`CONTRAST_RANGE`].
 fn project_contrast<const N: usize>(x: &mut SVector<f64, N>, contrast: Option<usize>) -> bool {
-    clamp_contrast(x, contrast, CONTRAST_RANGE)
-}
-
-/// Keeps the contrast state inside `(lo, hi)`.
-fn clamp_contrast<const N: usize>(
-    x: &mut SVector<f64, N>,
-    contrast: Option<usize>,
-    (lo, hi): (f64, f64),
-) -> bool {
     let Some(base) = contrast else {
         return false;
     };
+    let (lo, hi) = CONTRAST_RANGE;
     let clamped = if x[base].is_nan() {
         0.0
     } else {
@@ -100,17 +86,6 @@ impl<const M: usize> SphereSystem<M> {
     pub const fn scene<const N: usize>() -> &'static Scene {
         scene_of::<N>(&SPHERE, &SPHERE_CHI)
     }
-
-    /// Brings the sphere of `x` into the physical domain; `true` if it moved.
-    fn project_object<const N: usize>(&self, x: &mut SVector<f64, N>) -> bool {
-        let o = SPHERE_OBJECT;
-        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
-        let moved = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
-        x[o] = d;
-        x[o + 1] = theta;
-        x[o + 2] = a;
-        moved
-    }
 }
 
 /// Index of the sphere's d; θ and a follow it.
@@ -133,13 +108,13 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
     }
 
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
-        let moved = self.project_object(x);
+        let o = SPHERE_OBJECT;
+        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
+        let moved = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
+        x[o] = d;
+        x[o + 1] = theta;
+        x[o + 2] = a;
         project_contrast(x, Self::scene::<N>().contrast) || moved
-    }
-
-    fn project_for_observe(&self, x: &mut SVector<f64, N>) -> bool {
-        let moved = self.project_object(x);
-        clamp_contrast(x, Self::scene::<N>().contrast, OBSERVED_CONTRAST_RANGE) || moved
     }
 
     fn is_angle(&self, i: usize) -> bool {
@@ -169,25 +144,6 @@ impl<const M: usize> CornerSystem<M> {
     pub const fn scene<const N: usize>() -> &'static Scene {
         scene_of::<N>(&CORNER, &CORNER_CHI)
     }
-
-    /// Brings the walls and the sphere of `x` into the physical domain; `true` if they moved.
-    fn project_world<const N: usize>(&self, x: &mut SVector<f64, N>) -> bool {
-        let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
-        let scene = Self::scene::<N>();
-        let Some(mut corner) = scene.corner(x.as_slice()) else {
-            unreachable!("the corner scene has walls")
-        };
-        let walls = project_walls(&self.model.probe, self.reach, &mut corner);
-        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
-        let sphere = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
-        x[w] = corner.dx;
-        x[w + 1] = corner.dy;
-        x[w + 2] = corner.theta_c;
-        x[o] = d;
-        x[o + 1] = theta;
-        x[o + 2] = a;
-        walls || sphere
-    }
 }
 
 /// Index of the corner's dx; dy and θc follow it.
@@ -216,13 +172,22 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
     }
 
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
-        let moved = self.project_world(x);
-        project_contrast(x, Self::scene::<N>().contrast) || moved
-    }
-
-    fn project_for_observe(&self, x: &mut SVector<f64, N>) -> bool {
-        let moved = self.project_world(x);
-        clamp_contrast(x, Self::scene::<N>().contrast, OBSERVED_CONTRAST_RANGE) || moved
+        let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
+        let scene = Self::scene::<N>();
+        let Some(mut corner) = scene.corner(x.as_slice()) else {
+            unreachable!("the corner scene has walls")
+        };
+        let walls = project_walls(&self.model.probe, self.reach, &mut corner);
+        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
+        let sphere = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
+        x[w] = corner.dx;
+        x[w + 1] = corner.dy;
+        x[w + 2] = corner.theta_c;
+        x[o] = d;
+        x[o + 1] = theta;
+        x[o + 2] = a;
+        let contrast = project_contrast(x, scene.contrast);
+        walls || sphere || contrast
     }
 
     fn is_angle(&self, i: usize) -> bool {
