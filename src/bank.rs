@@ -111,8 +111,8 @@ pub struct Outcome<const N: usize> {
     pub log_likelihood: f64,
     /// Mean NIS over those rows.
     pub nis_mean: f64,
-    /// The row at which it was dropped, if it was.
-    pub pruned_at: Option<usize>,
+    /// The row at which it was dropped, if it was, and that row's time (s).
+    pub pruned_at: Option<(usize, f64)>,
     /// Why it stopped early, if the filter failed.
     pub failure: Option<String>,
     /// The posterior at each of the caller's frame rows it reached.
@@ -645,7 +645,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     .iter()
                     .any(|&j| same_state(system, &r.ukf.x, &running[j].ukf.x, o));
                 if merged || (behind && kept.len() >= 2) {
-                    running[i].outcome.pruned_at = Some(end - 1);
+                    running[i].outcome.pruned_at = Some((k, row.t));
                 } else {
                     kept.push(i);
                 }
@@ -657,7 +657,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     .iter()
                     .any(|&j| same_state(system, &running[i].ukf.x, &running[j].ukf.x, o));
                 if merged {
-                    running[i].outcome.pruned_at = Some(end - 1);
+                    running[i].outcome.pruned_at = Some((k, row.t));
                 } else {
                     kept.push(i);
                 }
@@ -769,7 +769,7 @@ fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             }
             Err(e) => {
                 r.outcome.failure = Some(format!("row {}: {e}", k + 1));
-                r.outcome.pruned_at = Some(k);
+                r.outcome.pruned_at = Some((k, row.t));
                 return;
             }
         }

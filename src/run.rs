@@ -671,7 +671,7 @@ where
     let search = match &verdict {
         Some(verdict) => {
             hypothesis_tables(system, verdict, &frames, &pass.frame_rows, sink)?;
-            let mut report = search_report(system, verdict, &frames, source);
+            let mut report = search_report(system, verdict);
             report.filter_start = start.origin;
             Some(report)
         }
@@ -793,33 +793,7 @@ fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
 fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     verdict: &Verdict<N>,
-    _frames: &[usize],
-    source: &dyn Rows,
 ) -> SearchReport {
-    // The times of the rows at which hypotheses were dropped, read in one more pass only when
-    // some were.
-    let mut wanted: Vec<usize> = verdict
-        .outcomes
-        .iter()
-        .filter_map(|h| h.pruned_at)
-        .collect();
-    wanted.sort_unstable();
-    wanted.dedup();
-    let mut times: Vec<(usize, f64)> = Vec::with_capacity(wanted.len());
-    if !wanted.is_empty() {
-        let _ = source.pass(&mut |k, row| {
-            if wanted.binary_search(&k).is_ok() {
-                times.push((k, row.t));
-            }
-            Ok(())
-        });
-    }
-    let time_of = |k: usize| {
-        times
-            .iter()
-            .find(|(j, _)| *j == k)
-            .map_or(f64::NAN, |(_, t)| *t)
-    };
     let hypotheses = verdict
         .outcomes
         .iter()
@@ -829,7 +803,7 @@ fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             final_state: h.last.iter().copied().collect(),
             log_likelihood: h.log_likelihood,
             nis_mean: h.nis_mean,
-            pruned_at: h.pruned_at.map(time_of),
+            pruned_at: h.pruned_at.map(|(_, t)| t),
             failure: h.failure.clone(),
         })
         .collect();
