@@ -13,11 +13,12 @@
 use crate::error::Error;
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
 use crate::filter::{FilterError, Ukf};
+use crate::model::MAX_RECEIVERS;
 use crate::model::{Pose, wrap_angle};
 use crate::refine::{self, Record};
 use crate::scene::domain::MIN_RADIUS;
 use crate::world::{PathSummary, StaticWorld, filter_row, pass_with_poses};
-use nalgebra::{DMatrix, DVector, SVector, Vector2};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector, Vector2};
 use rayon::prelude::*;
 
 /// A hypothesis this far behind the best in log-likelihood (nats), and still losing a tenth of
@@ -117,6 +118,30 @@ pub struct Outcome<const N: usize> {
     pub failure: Option<String>,
     /// The posterior at each of the caller's frame rows it reached.
     pub track: Vec<SVector<f64, N>>,
+    /// Its filter's every row, when the caller asked the bank to keep them (a short record): the
+    /// winner's table is then made from them rather than by running its filter again.
+    pub rows: Vec<KeptRow<N>>,
+    /// Projections and covariance repairs its filter made.
+    pub projections: u64,
+    /// Covariance repairs its filter made.
+    pub repairs: u64,
+}
+
+/// One row of a bank filter, as kept: the posterior, its covariance, the predicted currents
+/// (first m entries), the NIS, and the projections made at the row (its update and the
+/// following prediction).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KeptRow<const N: usize> {
+    /// x_k.
+    pub x: SVector<f64, N>,
+    /// P_k.
+    pub p: SMatrix<f64, N, N>,
+    /// ẑ_k.
+    pub predicted: [f64; MAX_RECEIVERS],
+    /// The NIS, for a measured row.
+    pub nis: Option<f64>,
+    /// Projections at the row.
+    pub projections: u32,
 }
 
 impl<const N: usize> Outcome<N> {
@@ -542,6 +567,7 @@ struct Running<'a, const N: usize, const M: usize> {
     /// Its log-likelihood when the current chunk began.
     at_chunk_start: f64,
     frames: &'a [usize],
+    keep: bool,
 }
 
 impl<const N: usize, const M: usize> Running<'_, N, M> {
@@ -570,6 +596,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     frames: &[usize],
     prior: Option<&Start<N>>,
     last_pose: &Pose,
+    keep: bool,
 ) -> Result<Verdict<N>, Error> {
     let rows = source.rows();
     let mut running: Vec<Running<'_, N, M>> = starts
@@ -588,11 +615,15 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     pruned_at: None,
                     failure: None,
                     track: Vec::with_capacity(frames.len()),
+                    rows: Vec::with_capacity(if keep { rows } else { 0 }),
+                    projections: 0,
+                    repairs: 0,
                 },
                 nis_sum: 0.0,
                 nis_rows: 0,
                 at_chunk_start: 0.0,
                 frames,
+                keep,
             }
         })
         .collect();
@@ -665,6 +696,9 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         }
         for r in &mut running {
             r.at_chunk_start = r.outcome.log_likelihood;
+            if !r.outcome.complete() {
+                r.outcome.rows = Vec::new();
+            }
         }
         Ok(())
     })?;
@@ -672,6 +706,8 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .into_iter()
         .map(|mut r| {
             r.outcome.last = r.ukf.x;
+            r.outcome.projections = r.ukf.projections;
+            r.outcome.repairs = r.ukf.repairs;
             r.outcome.nis_mean = if r.nis_rows > 0 {
                 r.nis_sum / r.nis_rows as f64
             } else {
@@ -755,9 +791,21 @@ fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     rows: &[(usize, Row, Option<f64>)],
 ) {
     for &(k, ref row, next) in rows {
+        let before = r.ukf.projections;
         let result: Result<_, FilterError> = filter_row(&mut r.ukf, system, row, next, process_sd);
         match result {
-            Ok((innovation, posterior, _, _)) => {
+            Ok((innovation, posterior, p, _)) => {
+                if r.keep {
+                    let mut predicted = [0.0; MAX_RECEIVERS];
+                    predicted[..M].copy_from_slice(innovation.predicted.as_slice());
+                    r.outcome.rows.push(KeptRow {
+                        x: posterior,
+                        p,
+                        predicted,
+                        nis: innovation.nis,
+                        projections: (r.ukf.projections - before) as u32,
+                    });
+                }
                 if let (Some(nis), Some(ll)) = (innovation.nis, innovation.log_likelihood) {
                     r.nis_sum += nis;
                     r.nis_rows += 1;
@@ -770,6 +818,7 @@ fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             Err(e) => {
                 r.outcome.failure = Some(format!("row {}: {e}", k + 1));
                 r.outcome.pruned_at = Some((k, row.t));
+                r.outcome.rows = Vec::new();
                 return;
             }
         }

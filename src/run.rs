@@ -509,6 +509,39 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     Ok(pass)
 }
 
+/// Most rows × hypotheses whose filter rows the bank keeps (a corner row is 376 bytes: 25 MB).
+pub const KEPT_ROWS: usize = 1 << 16;
+
+/// The filter's table from the rows the bank kept of the winner's filter: the same records as
+/// [`filter_pass`] from its start, without running it again.
+fn kept_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    experiment: &Experiment,
+    best: &bank::Outcome<N>,
+    frames: &[usize],
+    sink: &mut dyn RecordSink,
+) -> Result<FilterPass<N, M>, Error> {
+    let mut pass = FilterPass {
+        last_p: best.rows.last().map_or_else(SMatrix::zeros, |r| r.p),
+        steps: Vec::new(),
+        predicted: Vec::new(),
+        frame_rows: Vec::with_capacity(frames.len()),
+        projections: best.projections,
+        repairs: best.repairs,
+    };
+    for (k, kept) in best.rows.iter().enumerate() {
+        let row = experiment.row(k);
+        let predicted = SVector::<f64, M>::from_column_slice(&kept.predicted[..M]);
+        let mut record = record_of(system, &row, &kept.x, &kept.p, &predicted, kept.nis);
+        record.projections = kept.projections;
+        sink.record(Estimator::Filter, &record)?;
+        if frames.get(pass.frame_rows.len()) == Some(&k) {
+            pass.frame_rows.push(row);
+        }
+    }
+    Ok(pass)
+}
+
 /// The scene's spread for the bank: the probe's length ℓ (largest distance between two electrode
 /// surfaces), and radii from ℓ/50 to ℓ/3.
 fn spread(scenario: &Scenario) -> Spread {
@@ -598,6 +631,11 @@ where
                 &frames,
                 given.as_ref(),
                 &path.last,
+                // A short record in memory: the bank keeps its filters' rows, and the winner's
+                // table is made from them instead of by running its filter again.
+                !(options.smooth || options.refine)
+                    && run.memory.is_some()
+                    && rows.saturating_mul(starts.len()) <= KEPT_ROWS,
             )?;
             (verdict.outcomes[0].start, Some(verdict), Some(path.last))
         }
@@ -622,7 +660,14 @@ where
         _ => start,
     };
     let keep = options.smooth || options.refine;
-    let pass = filter_pass(system, &template, &start, &q, source, keep, &frames, sink)?;
+    let kept = verdict
+        .as_ref()
+        .map(|v| &v.outcomes[0])
+        .filter(|best| !keep && best.start == start && best.complete() && best.rows.len() == rows);
+    let pass = match (kept, run.memory) {
+        (Some(best), Some(experiment)) => kept_pass(system, experiment, best, &frames, sink)?,
+        _ => filter_pass(system, &template, &start, &q, source, keep, &frames, sink)?,
+    };
     let mut steps = pass.steps;
     let experiment = run.memory;
     if let (true, Some(experiment)) = (options.smooth, experiment) {
