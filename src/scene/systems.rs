@@ -195,11 +195,18 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
     }
 }
 
-/// Whether the contrast of a state in `scene`, if any, lies in [`CONTRAST_RANGE`].
-fn contrast_in_range<const N: usize>(x: &SVector<f64, N>, scene: &Scene) -> bool {
-    scene
+/// Whether a state's object is physical for a batch fit (see [`StaticWorld::admissible`]): a
+/// sphere clear of every electrode, and a contrast, if the scene has one, within its range.
+fn object_admissible<const N: usize, const M: usize>(
+    probe: &crate::model::Probe<M>,
+    scene: &Scene,
+    x: &SVector<f64, N>,
+) -> bool {
+    let o = scene.object;
+    let in_range = scene
         .chi(x.as_slice())
-        .is_none_or(|chi| (CONTRAST_RANGE.0..=CONTRAST_RANGE.1).contains(&chi))
+        .is_none_or(|chi| (CONTRAST_RANGE.0..=CONTRAST_RANGE.1).contains(&chi));
+    in_range && sphere_is_clear(probe, x[o], x[o + 1], x[o + 2])
 }
 
 /// The object part (d, θ, a) at offset `o` of a state, moved from the first row to `pose`.
@@ -248,9 +255,7 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for SphereSystem<M> {
     }
 
     fn admissible(&self, x: &SVector<f64, N>) -> bool {
-        let o = SPHERE_OBJECT;
-        sphere_is_clear(&self.model.probe, x[o], x[o + 1], x[o + 2])
-            && contrast_in_range(x, Self::scene::<N>())
+        object_admissible(&self.model.probe, Self::scene::<N>(), x)
     }
 
     fn contrast_index(&self) -> Option<usize> {
@@ -289,9 +294,7 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
     }
 
     fn admissible(&self, x: &SVector<f64, N>) -> bool {
-        let o = CORNER_OBJECT;
-        sphere_is_clear(&self.model.probe, x[o], x[o + 1], x[o + 2])
-            && contrast_in_range(x, Self::scene::<N>())
+        object_admissible(&self.model.probe, Self::scene::<N>(), x)
     }
 
     fn contrast_index(&self) -> Option<usize> {
