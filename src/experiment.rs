@@ -1,7 +1,9 @@
 //! Input CSVs (SPEC §5): a header row, the columns `t, v, omega, i1 … im` in any order, optional
 //! truth columns `true_<state>`, and any other column ignored (and reported to the caller, which
 //! names them once on stderr). An empty or NaN current is a missing cell: the filter updates with
-//! the receivers that are present, and a row with none only predicts.
+//! the receivers that are present, and a row with none only predicts. One row parser serves an
+//! [`Experiment`] in memory and a [`CsvSource`] that reads the file again at every pass; both
+//! are [`Rows`], the record the estimators read.
 
 use crate::error::{Error, InputError, Location};
 use crate::model::MAX_RECEIVERS;

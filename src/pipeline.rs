@@ -1,6 +1,8 @@
-//! A whole `elocate run` for one scenario: load and validate the scenario, read the CSV, run the
-//! filter, and write `estimates.csv`, `summary.json`, `recording.rrd` (and figures) to the output
-//! folder, all renamed into place only once every part has succeeded.
+//! A whole `elocate run` for one scenario: load and validate the scenario, check the CSV, run
+//! the estimators over it (held in memory when short, read again at each pass when long), and
+//! write `estimates.csv` (row by row), `summary.json`, `recording.rrd` (and figures) to the
+//! output folder, all renamed into place only once every part has succeeded; and the progress
+//! bar of a long run on a terminal.
 
 use crate::error::{Error, InputError, Location};
 use crate::experiment::{Counts, CsvSource, Experiment, Row, Rows, read_experiment};

@@ -1,7 +1,9 @@
-//! One reconstruction: a validated scenario and an experiment in, labelled estimate tables out.
-//! This is where a scene's system meets the estimators (the bank of hypotheses, the filter, the
-//! smoother and the static-world refinement); the sinks (CSV, summary, recording, plots) iterate
-//! the [`EstimateTable`]s of the [`RunOutput`] it returns, whichever estimator made them.
+//! One reconstruction: a validated scenario and a record in, labelled estimates out. This is
+//! where a scene's system meets the estimators (the bank of hypotheses, the filter, the smoother
+//! and the static-world refinement). Every estimator hands each row's [`StepRecord`] to a
+//! [`RecordSink`] as it is made: [`run`] keeps them all as [`EstimateTable`]s of the
+//! [`RunOutput`] (what the sinks iterate, whichever estimator made them), and a streamed run
+//! writes them as they come ([`crate::output::stream`]).
 
 use crate::bank::{self, Origin, Spread, Start, Verdict};
 use crate::error::{Error, InputError, Location};
