@@ -108,12 +108,7 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
     }
 
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
-        let o = SPHERE_OBJECT;
-        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
-        let moved = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
-        x[o] = d;
-        x[o + 1] = theta;
-        x[o + 2] = a;
+        let moved = project_object(&self.model.probe, self.reach, x, SPHERE_OBJECT);
         project_contrast(x, Self::scene::<N>().contrast) || moved
     }
 
@@ -178,14 +173,10 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
             unreachable!("the corner scene has walls")
         };
         let walls = project_walls(&self.model.probe, self.reach, &mut corner);
-        let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
-        let sphere = project_sphere(&self.model.probe, self.reach, &mut d, &mut theta, &mut a);
+        let sphere = project_object(&self.model.probe, self.reach, x, o);
         x[w] = corner.dx;
         x[w + 1] = corner.dy;
         x[w + 2] = corner.theta_c;
-        x[o] = d;
-        x[o + 1] = theta;
-        x[o + 2] = a;
         let contrast = project_contrast(x, scene.contrast);
         walls || sphere || contrast
     }
@@ -193,6 +184,22 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
     fn is_angle(&self, i: usize) -> bool {
         Self::scene::<N>().is_angle(i)
     }
+}
+
+/// Brings the sphere (d, θ, a) at offset `o` of a state into the physical domain; `true` if it
+/// moved.
+fn project_object<const N: usize, const M: usize>(
+    probe: &crate::model::Probe<M>,
+    reach: f64,
+    x: &mut SVector<f64, N>,
+    o: usize,
+) -> bool {
+    let (mut d, mut theta, mut a) = (x[o], x[o + 1], x[o + 2]);
+    let moved = project_sphere(probe, reach, &mut d, &mut theta, &mut a);
+    x[o] = d;
+    x[o + 1] = theta;
+    x[o + 2] = a;
+    moved
 }
 
 /// Whether a state's object is physical for a batch fit (see [`StaticWorld::admissible`]): a
