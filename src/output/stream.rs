@@ -8,7 +8,7 @@ use super::csv_files::EstimatesWriter;
 use super::summary::{Summary, SummaryBuilder};
 use crate::error::Error;
 use crate::model::{Pose, unicycle_step};
-use crate::run::{EstimateTable, Estimator, RecordSink, RunOutput, StepRecord};
+use crate::run::{EstimateTable, Estimator, RecordSink, RunOutput, StepRecord, TableSink};
 use crate::scene::Scene;
 use nalgebra::Vector2;
 use std::fs::File;
@@ -39,7 +39,7 @@ pub struct StreamSink<'a> {
     rows: usize,
     stride: usize,
     lanes: Vec<Lane>,
-    hypotheses: Vec<EstimateTable>,
+    hypotheses: TableSink,
     pose: Pose,
     previous: Option<StepRecord>,
     poses: Vec<Pose>,
@@ -75,7 +75,7 @@ impl<'a> StreamSink<'a> {
             rows,
             stride: rows.div_ceil(DISPLAY_ROWS).max(1),
             lanes: Vec::new(),
-            hypotheses: Vec::new(),
+            hypotheses: TableSink::default(),
             pose: Pose {
                 position: Vector2::zeros(),
                 heading: 0.0,
@@ -132,7 +132,7 @@ impl<'a> StreamSink<'a> {
             });
             summaries.push((lane.estimator, lane.builder));
         }
-        tables.extend(self.hypotheses);
+        tables.extend(self.hypotheses.tables);
         Ok(Streamed {
             tables,
             poses: self.poses,
@@ -144,14 +144,7 @@ impl<'a> StreamSink<'a> {
 impl RecordSink for StreamSink<'_> {
     fn record(&mut self, estimator: Estimator, record: &StepRecord) -> Result<(), Error> {
         if !estimator.dense() {
-            match self.hypotheses.last_mut() {
-                Some(table) if table.estimator == estimator => table.records.push(*record),
-                _ => self.hypotheses.push(EstimateTable {
-                    estimator,
-                    records: vec![*record],
-                }),
-            }
-            return Ok(());
+            return self.hypotheses.record(estimator, record);
         }
         let (stride, rows) = (self.stride, self.rows);
         if estimator == Estimator::Filter {
