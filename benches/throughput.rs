@@ -1,4 +1,4 @@
-//! Criterion benchmarks (`cargo bench`): one UKF step (update + predict) of the sphere scene at
+//! Criterion benchmarks (`cargo bench`): one evaluation of h (sphere and corner); one UKF step (update + predict) of the sphere scene at
 //! L = 1 and L = 8 and of the corner scene at L = 8; a full run of a 25,001-row corner record
 //! (25 s at 1 kHz) with and without the recording; sweep throughput at 1 and 2 jobs; the bank
 //! of hypotheses against the single filter on each bundled scenario; a 1,000-run sweep of the
@@ -73,6 +73,8 @@ fn ukf_steps(c: &mut Criterion) {
         &SphereSystem::new(model(&sphere8)),
         &sphere8,
     );
+    let corner = scenario("corner.toml", &[]);
+    bench_step::<6, _>(c, "corner_L1", &CornerSystem::new(model(&corner)), &corner);
     let corner8 = scenario("corner.toml", &["model.multipole_order=8"]);
     bench_step::<6, _>(
         c,
@@ -80,6 +82,35 @@ fn ukf_steps(c: &mut Criterion) {
         &CornerSystem::new(model(&corner8)),
         &corner8,
     );
+}
+
+/// One evaluation of the measurement model h: the corner scene's true state at L = 1 and L = 8,
+/// and the sphere's at L = 1.
+fn measurements(c: &mut Criterion) {
+    let mut group = c.benchmark_group("observe");
+    group.throughput(Throughput::Elements(1));
+    for (name, file, order) in [
+        ("sphere_L1", "sphere.toml", 1),
+        ("corner_L1", "corner.toml", 1),
+        ("corner_L8", "corner.toml", 8),
+    ] {
+        let s = scenario(file, &[&format!("model.multipole_order={order}")]);
+        let truth: Vec<f64> = s.truth.clone().expect("truth");
+        if file == "corner.toml" {
+            let system = CornerSystem::new(model(&s));
+            let x = SVector::<f64, 6>::from_iterator(truth);
+            group.bench_function(name, |b| {
+                b.iter(|| System::<6, 3>::observe(&system, std::hint::black_box(&x)))
+            });
+        } else {
+            let system = SphereSystem::new(model(&s));
+            let x = SVector::<f64, 3>::from_iterator(truth);
+            group.bench_function(name, |b| {
+                b.iter(|| System::<3, 3>::observe(&system, std::hint::black_box(&x)))
+            });
+        }
+    }
+    group.finish();
 }
 
 /// The 25,001-row corner record (25 s at 1 kHz), simulated once into a temporary folder.
@@ -223,6 +254,7 @@ fn refinement(c: &mut Criterion) {
 criterion_group!(
     benches,
     ukf_steps,
+    measurements,
     full_runs,
     sweeps,
     sweep_1000,

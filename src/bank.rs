@@ -17,7 +17,7 @@ use crate::model::MAX_RECEIVERS;
 use crate::model::{Pose, wrap_angle};
 use crate::refine::{self, Record};
 use crate::scene::domain::MIN_RADIUS;
-use crate::world::{PathSummary, StaticWorld, filter_row, pass_with_poses};
+use crate::world::{Background, PathSummary, StaticWorld, filter_row, pass_with_poses};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector, Vector2};
 use rayon::prelude::*;
 
@@ -259,12 +259,14 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 }
 
 /// Along a scored row, without the object: the whitened residual r_k, the whitened Jacobian W_k
-/// with respect to the other states, the currents, and 1/σ (zero for a missing cell).
+/// with respect to the other states, the currents, 1/σ (zero for a missing cell), and the
+/// background of h there (the same for every cell, whose states differ only in the object).
 type RowWithout<const M: usize> = (
     SVector<f64, M>,
     DMatrix<f64>,
     SVector<f64, M>,
     SVector<f64, M>,
+    Background<M>,
 );
 
 /// The whitened residual and the whitened Jacobian, with respect to the states `others`, of the
@@ -417,8 +419,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .iter()
         .map(|(k, z, weights)| {
             let (r, j) = residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)?;
-            let free = system.observe(&system.transport(&far, &poses[*k]))?;
-            Some((r, j, free, *weights))
+            let x = system.transport(&far, &poses[*k]);
+            let free = system.observe(&x)?;
+            Some((r, j, free, *weights, system.background(&x)))
         })
         .collect();
     let a_ref = 0.1 * spread.probe_length;
@@ -443,8 +446,8 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 if !system.admissible(&x) {
                     return None;
                 }
-                let (r, w, free, weights) = row.as_ref()?;
-                let p = (system.observe(&x)? - free).component_mul(weights);
+                let (r, w, free, weights, background) = row.as_ref()?;
+                let p = (system.observe_beside(background, &x)? - free).component_mul(weights);
                 a[(0, 0)] += p.norm_squared();
                 b[0] += p.dot(r);
                 for c in 0..k_others {

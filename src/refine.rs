@@ -11,7 +11,7 @@
 
 use crate::experiment::Experiment;
 use crate::model::{Pose, wrap_angle};
-use crate::world::StaticWorld;
+use crate::world::{Background, StaticWorld};
 use nalgebra::{Matrix2, SMatrix, SVector};
 use rayon::prelude::*;
 
@@ -101,11 +101,31 @@ fn predicted<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     x0: &SVector<f64, N>,
     pose: &Pose,
 ) -> Option<SVector<f64, M>> {
+    predicted_with_background(system, x0, pose).map(|(z, _)| z)
+}
+
+/// [`predicted`], and the background of h there ([`StaticWorld::background`]).
+fn predicted_with_background<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x0: &SVector<f64, N>,
+    pose: &Pose,
+) -> Option<(SVector<f64, M>, Background<M>)> {
     let x = system.transport(x0, pose);
     if !system.admissible(&x) {
         return None;
     }
-    system.observe(&x)
+    let background = system.background(&x);
+    Some((system.observe_beside(&background, &x)?, background))
+}
+
+/// Whether state i belongs to the object (its d, θ, a, or its contrast): moving it leaves the
+/// background of h unchanged.
+fn is_object_state<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    i: usize,
+) -> bool {
+    let o = system.object_offset();
+    (o..o + 3).contains(&i) || system.contrast_index() == Some(i)
 }
 
 /// ∂h(transport(x0, pose))/∂x0 by central differences, rows whitened by 1/σ.
@@ -115,14 +135,37 @@ fn jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     pose: &Pose,
     inv_sd: &SVector<f64, M>,
 ) -> Option<SMatrix<f64, M, N>> {
+    let background = system.background(&system.transport(x0, pose));
+    jacobian_beside(system, x0, pose, inv_sd, &background)
+}
+
+/// [`jacobian`] given the background of h at transport(x0, pose): the columns of the object's
+/// states, which do not move it, reuse it.
+fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x0: &SVector<f64, N>,
+    pose: &Pose,
+    inv_sd: &SVector<f64, M>,
+    background: &Background<M>,
+) -> Option<SMatrix<f64, M, N>> {
     let mut j = SMatrix::<f64, M, N>::zeros();
     for i in 0..N {
         let h = step(system, x0, i);
         let (mut plus, mut minus) = (*x0, *x0);
         plus[i] += h;
         minus[i] -= h;
-        let zp = system.observe(&system.transport(&plus, pose))?;
-        let zm = system.observe(&system.transport(&minus, pose))?;
+        let (xp, xm) = (
+            system.transport(&plus, pose),
+            system.transport(&minus, pose),
+        );
+        let (zp, zm) = if is_object_state(system, i) {
+            (
+                system.observe_beside(background, &xp)?,
+                system.observe_beside(background, &xm)?,
+            )
+        } else {
+            (system.observe(&xp)?, system.observe(&xm)?)
+        };
         j.set_column(i, &((zp - zm).component_mul(inv_sd) / (2.0 * h)));
     }
     Some(j)
@@ -174,9 +217,9 @@ fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>
             let mut total = 0.0;
             for (k, z, weights) in chunk {
                 let pose = &record.poses[*k];
-                let zc = predicted(system, x0, pose).ok_or(*k)?;
+                let (zc, background) = predicted_with_background(system, x0, pose).ok_or(*k)?;
                 let r = (z - zc).component_mul(weights);
-                let j = jacobian(system, x0, pose, weights).ok_or(*k)?;
+                let j = jacobian_beside(system, x0, pose, weights, &background).ok_or(*k)?;
                 a += j.transpose() * j;
                 g += j.transpose() * r;
                 total += r.norm_squared();

@@ -34,12 +34,33 @@ pub trait StaticWorld<const N: usize, const M: usize>: System<N, M, Control = Co
         None
     }
 
+    /// The part of h that the states other than the object's fix (a corner's walls: the wall
+    /// term of R), for [`StaticWorld::observe_beside`]; `None` when there is nothing to share.
+    fn background(&self, _x: &SVector<f64, N>) -> Background<M> {
+        None
+    }
+
+    /// h at `x` given the [`StaticWorld::background`] of a state whose states other than the
+    /// object's (d, θ, a and the contrast) equal `x`'s to the bit: the same numbers as
+    /// [`System::observe`] at `x`, for less work.
+    fn observe_beside(
+        &self,
+        _background: &Background<M>,
+        x: &SVector<f64, N>,
+    ) -> Option<SVector<f64, M>> {
+        self.observe(x)
+    }
+
     /// The object's centre in the sensor frame of the state `x`.
     fn center(&self, x: &SVector<f64, N>) -> Vector2<f64> {
         let o = self.object_offset();
         Vector2::new(x[o] * x[o + 1].cos(), x[o] * x[o + 1].sin())
     }
 }
+
+/// What h at states that differ only in their object can share: for a corner, the wall term of
+/// the resistance matrix.
+pub type Background<const M: usize> = Option<SMatrix<f64, M, M>>;
 
 /// The sensor's pose at every row, relative to its pose at the first row, dead-reckoned from the
 /// controls with the exact unicycle motion: row k + 1 follows row k by (V_k, ω_k) over Δt_k.

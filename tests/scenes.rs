@@ -171,3 +171,55 @@ fn the_metrics_wrap_angles_only() {
     let error = SPHERE.position_error(&[0.2, 0.3, 0.01], &[0.2, -0.3, 0.01]);
     assert!((error - 0.4 * 0.3_f64.sin()).abs() < 1e-15);
 }
+
+/// The shared wall term gives the same numbers, to the bit, as evaluating every point on its own:
+/// sigma points along the object's columns (walls kept) and along the walls' (walls moved), and
+/// a state beside a background made at another object (the grid's and the fit's use).
+#[test]
+fn shared_wall_terms_change_no_bit() {
+    use elocate::filter::System;
+    use nalgebra::SMatrix;
+    fn check<const N: usize>(scene: &Scene) {
+        let system = CornerSystem::new(model());
+        let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
+        // A lower-triangular spread, as the Cholesky factor gives: column i moves states ≥ i.
+        let offsets = SMatrix::<f64, N, N>::from_fn(|r, c| {
+            if r >= c {
+                1e-3 * (1 + r + c) as f64
+            } else {
+                0.0
+            }
+        });
+        let (plus, minus) = (
+            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] + offsets[(r, c)]),
+            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] - offsets[(r, c)]),
+        );
+        let (z0, zp, zm) = system.observe_sigma(&center, &plus, &minus).expect("h");
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let alone = System::<N, 3>::observe(&system, &center).expect("h");
+        assert_eq!(bits(z0.as_slice()), bits(alone.as_slice()));
+        for i in 0..N {
+            let p = System::<N, 3>::observe(&system, &plus.column(i).into_owned()).expect("h");
+            let m = System::<N, 3>::observe(&system, &minus.column(i).into_owned()).expect("h");
+            assert_eq!(bits(zp.column(i).as_slice()), bits(p.as_slice()), "+{i}");
+            assert_eq!(bits(zm.column(i).as_slice()), bits(m.as_slice()), "−{i}");
+        }
+        let background = system.background(&center);
+        assert!(background.is_some(), "a corner has walls to share");
+        let mut moved = center;
+        let o = scene.object;
+        moved[o] += 0.03;
+        moved[o + 1] -= 0.2;
+        moved[o + 2] *= 1.5;
+        let beside = system.observe_beside(&background, &moved).expect("h");
+        let alone = System::<N, 3>::observe(&system, &moved).expect("h");
+        assert_eq!(bits(beside.as_slice()), bits(alone.as_slice()));
+        assert_ne!(
+            bits(beside.as_slice()),
+            bits(z0.as_slice()),
+            "the object moved"
+        );
+    }
+    check::<6>(&CORNER);
+    check::<7>(&CORNER_CHI);
+}

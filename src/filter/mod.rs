@@ -11,7 +11,7 @@ pub use sigma::{SigmaPoints, SigmaWeights};
 pub use smoother::{SmootherStep, rts_smooth};
 pub use ukf::{FilterError, Innovation, Prediction, Ukf};
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 /// A state-space model for the filter: x_{k+1} = f(x_k, u_k, Δt_k) + w, z_k = h(x_k) + v.
 pub trait System<const N: usize, const M: usize> {
@@ -23,6 +23,27 @@ pub trait System<const N: usize, const M: usize> {
 
     /// Measurement model h; `None` where it cannot be evaluated.
     fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>>;
+
+    /// h at a set of sigma points: the centre and the columns of `plus` and `minus`; `None` if
+    /// h cannot be evaluated at one of them. The same numbers as [`System::observe`] at each
+    /// point (the default); a system may share work between points that differ only in some
+    /// states.
+    #[allow(clippy::type_complexity)]
+    fn observe_sigma(
+        &self,
+        center: &SVector<f64, N>,
+        plus: &SMatrix<f64, N, N>,
+        minus: &SMatrix<f64, N, N>,
+    ) -> Option<(SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>)> {
+        let z0 = self.observe(center)?;
+        let mut zp = SMatrix::<f64, M, N>::zeros();
+        let mut zm = SMatrix::<f64, M, N>::zeros();
+        for i in 0..N {
+            zp.set_column(i, &self.observe(&plus.column(i).into_owned())?);
+            zm.set_column(i, &self.observe(&minus.column(i).into_owned())?);
+        }
+        Some((z0, zp, zm))
+    }
 
     /// Projects `x` onto the physical domain in place; `true` if it moved.
     fn project(&self, _x: &mut SVector<f64, N>) -> bool {

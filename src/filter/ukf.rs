@@ -220,7 +220,8 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         copy
     }
 
-    /// Draws sigma points from (x, P) and evaluates Z_i = h(proj(χ_i)).
+    /// Draws sigma points from (x, P) and evaluates Z_i = h(proj(χ_i)), all projected first and
+    /// then handed to [`System::observe_sigma`] together.
     #[allow(clippy::type_complexity)]
     fn observe_sigma<S: System<N, M>>(
         &mut self,
@@ -237,20 +238,18 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     > {
         let l = self.factor(which)?;
         let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
-        let observe = |ukf: &mut Self, x: &SVector<f64, N>| {
-            let p = ukf.projected(system, x);
-            system
-                .observe(&p)
-                .filter(all_finite)
-                .ok_or(FilterError::MeasurementUndefined)
-        };
-        let z0 = observe(self, &sigma.center)?;
-        let mut zp = SMatrix::<f64, M, N>::zeros();
-        let mut zm = SMatrix::<f64, M, N>::zeros();
+        let center = self.projected(system, &sigma.center);
+        let (mut plus, mut minus) = (sigma.plus, sigma.minus);
         for i in 0..N {
-            zp.set_column(i, &observe(self, &sigma.plus.column(i).into_owned())?);
-            zm.set_column(i, &observe(self, &sigma.minus.column(i).into_owned())?);
+            let p = self.projected(system, &plus.column(i).into_owned());
+            plus.set_column(i, &p);
+            let m = self.projected(system, &minus.column(i).into_owned());
+            minus.set_column(i, &m);
         }
+        let (z0, zp, zm) = system
+            .observe_sigma(&center, &plus, &minus)
+            .filter(|(z0, zp, zm)| all_finite(z0) && all_finite(zp) && all_finite(zm))
+            .ok_or(FilterError::MeasurementUndefined)?;
         Ok((sigma, z0, zp, zm))
     }
 

@@ -2,7 +2,7 @@
 //! free-space part and the multipole coefficients computed once per scene so that an evaluation
 //! allocates nothing.
 
-use super::geometry::{ObjectConductivity, Probe, World};
+use super::geometry::{Corner, ObjectConductivity, Probe, World};
 use super::kernel::{
     free_space_resistance, legendre_coefficients, sphere_resistance_with_kappa, wall_resistance,
 };
@@ -130,6 +130,24 @@ impl<const M: usize> MeasurementModel<M> {
 
     /// R with the spheres' multipole coefficients κ_1..κ_L given.
     fn resistance_with_kappa(&self, world: &World, kappa: &[f64]) -> SMatrix<f64, M, M> {
+        let walls = world.corner.as_ref().map(|corner| self.wall_term(corner));
+        self.resistance_beside(world, walls.as_ref(), kappa)
+    }
+
+    /// The walls' part Wx + Wy + C of R. It does not depend on the spheres, so that worlds with
+    /// the same walls can share it (see [`MeasurementModel::currents_beside`]).
+    pub fn wall_term(&self, corner: &Corner) -> SMatrix<f64, M, M> {
+        wall_resistance(&self.probe, self.medium_conductivity, corner)
+    }
+
+    /// R = A + S + W with the wall term W already made (that of `world.corner`), added in the
+    /// order [`MeasurementModel::resistance`] adds it, so that R is the same to the bit.
+    fn resistance_beside(
+        &self,
+        world: &World,
+        walls: Option<&SMatrix<f64, M, M>>,
+        kappa: &[f64],
+    ) -> SMatrix<f64, M, M> {
         let mut r = self.free_space;
         for sphere in world.spheres() {
             r += sphere_resistance_with_kappa(
@@ -140,21 +158,47 @@ impl<const M: usize> MeasurementModel<M> {
                 (&self.bonnet.0, &self.bonnet.1),
             );
         }
-        if let Some(corner) = &world.corner {
-            r += wall_resistance(&self.probe, self.medium_conductivity, corner);
+        if let Some(walls) = walls {
+            r += walls;
         }
         r
     }
 
-    /// R for spheres whose contrast χ = (γs − γ)/(γs + 2γ) is given (an estimated conductivity)
-    /// instead of the model's: κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.
-    pub fn resistance_with_contrast(&self, world: &World, chi: f64) -> SMatrix<f64, M, M> {
+    /// κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.
+    fn kappa_of_contrast(&self, chi: f64) -> [f64; MAX_MULTIPOLE_ORDER] {
         let mut kappa = [0.0; MAX_MULTIPOLE_ORDER];
         for (l, k) in kappa.iter_mut().enumerate().take(self.order) {
             let l = (l + 1) as f64;
             *k = -3.0 * l * chi / (2.0 * l + 1.0 + (l - 1.0) * chi);
         }
+        kappa
+    }
+
+    /// R for spheres whose contrast χ = (γs − γ)/(γs + 2γ) is given (an estimated conductivity)
+    /// instead of the model's: κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.
+    pub fn resistance_with_contrast(&self, world: &World, chi: f64) -> SMatrix<f64, M, M> {
+        let kappa = self.kappa_of_contrast(chi);
         self.resistance_with_kappa(world, &kappa[..self.order])
+    }
+
+    /// The currents of `world` whose walls' term `walls` ([`MeasurementModel::wall_term`] of
+    /// `world.corner`) is already made, through the model's conductivity or, when `chi` is
+    /// given, through that contrast: the same numbers as [`MeasurementModel::currents`] (or
+    /// [`MeasurementModel::currents_with_contrast`]), without making the wall term again.
+    pub fn currents_beside(
+        &self,
+        world: &World,
+        walls: &SMatrix<f64, M, M>,
+        chi: Option<f64>,
+    ) -> Option<SVector<f64, M>> {
+        let r = match chi {
+            Some(chi) => {
+                let kappa = self.kappa_of_contrast(chi);
+                self.resistance_beside(world, Some(walls), &kappa[..self.order])
+            }
+            None => self.resistance_beside(world, Some(walls), self.kappa()),
+        };
+        currents_from_resistance(r, self.voltage).map(|i| i.component_mul(&self.gains))
     }
 
     /// The receivers' currents for spheres of contrast χ (see

@@ -9,9 +9,9 @@ use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::System;
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
-use crate::model::{MeasurementModel, Pose, wrap_angle};
-use crate::world::{StaticWorld, polar_at};
-use nalgebra::{Rotation2, SVector, Vector2};
+use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
+use crate::world::{Background, StaticWorld, polar_at};
+use nalgebra::{Rotation2, SMatrix, SVector, Vector2};
 
 /// The control of a row: forward speed V (m/s) and yaw rate ω (rad/s, > 0 turns left).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,6 +46,24 @@ fn scene_currents<const N: usize, const M: usize>(
         Some(chi) => model.currents_with_contrast(&world, chi),
         None => model.currents(&world),
     }
+}
+
+/// [`scene_currents`] with the wall term `walls` of the state's walls already made.
+fn scene_currents_beside<const N: usize, const M: usize>(
+    model: &MeasurementModel<M>,
+    scene: &Scene,
+    x: &SVector<f64, N>,
+    walls: &SMatrix<f64, M, M>,
+) -> Option<SVector<f64, M>> {
+    let world = scene.world(x.as_slice());
+    model.currents_beside(&world, walls, scene.chi(x.as_slice()))
+}
+
+/// Whether two corners are the same to the bit (so that they have the same wall term).
+fn same_walls(a: &Corner, b: &Corner) -> bool {
+    a.dx.to_bits() == b.dx.to_bits()
+        && a.dy.to_bits() == b.dy.to_bits()
+        && a.theta_c.to_bits() == b.theta_c.to_bits()
 }
 
 /// Keeps the contrast state (index `contrast`, if the scene has one) inside [`CONTRAST_RANGE`].
@@ -164,6 +182,39 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
 
     fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>> {
         scene_currents(&self.model, Self::scene::<N>(), x)
+    }
+
+    /// The sigma points along the object's columns of the lower Cholesky factor (the walls come
+    /// first in the state) keep the centre's walls: they share its wall term.
+    fn observe_sigma(
+        &self,
+        center: &SVector<f64, N>,
+        plus: &SMatrix<f64, N, N>,
+        minus: &SMatrix<f64, N, N>,
+    ) -> Option<(SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>)> {
+        let scene = Self::scene::<N>();
+        let walls_of = |x: &SVector<f64, N>| {
+            scene
+                .corner(x.as_slice())
+                .expect("the corner scene has walls")
+        };
+        let shared_walls = walls_of(center);
+        let shared = self.model.wall_term(&shared_walls);
+        let observe = |x: &SVector<f64, N>| {
+            if same_walls(&walls_of(x), &shared_walls) {
+                scene_currents_beside(&self.model, scene, x, &shared)
+            } else {
+                scene_currents(&self.model, scene, x)
+            }
+        };
+        let z0 = observe(center)?;
+        let mut zp = SMatrix::<f64, M, N>::zeros();
+        let mut zm = SMatrix::<f64, M, N>::zeros();
+        for i in 0..N {
+            zp.set_column(i, &observe(&plus.column(i).into_owned())?);
+            zm.set_column(i, &observe(&minus.column(i).into_owned())?);
+        }
+        Some((z0, zp, zm))
     }
 
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
@@ -298,6 +349,23 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
 
     fn object_offset(&self) -> usize {
         CORNER_OBJECT
+    }
+
+    fn background(&self, x: &SVector<f64, N>) -> Background<M> {
+        Self::scene::<N>()
+            .corner(x.as_slice())
+            .map(|corner| self.model.wall_term(&corner))
+    }
+
+    fn observe_beside(
+        &self,
+        background: &Background<M>,
+        x: &SVector<f64, N>,
+    ) -> Option<SVector<f64, M>> {
+        match background {
+            Some(walls) => scene_currents_beside(&self.model, Self::scene::<N>(), x, walls),
+            None => System::<N, M>::observe(self, x),
+        }
     }
 
     fn admissible(&self, x: &SVector<f64, N>) -> bool {
