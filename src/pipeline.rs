@@ -267,22 +267,24 @@ pub fn write_outputs(
     provenance: &Provenance,
 ) -> Result<RunSummary, Error> {
     let files = std::thread::scope(|scope| -> Result<_, Error> {
-        let figures = scope.spawn(|| -> Result<Vec<(PathBuf, String)>, Error> {
-            if !request.plots {
-                return Ok(Vec::new());
-            }
-            Ok(plots::figures(output)?
-                .into_iter()
-                .map(|(name, svg)| (out_dir.join(name), svg))
-                .collect())
+        let figures = request.plots.then(|| {
+            scope.spawn(|| -> Result<Vec<(PathBuf, String)>, Error> {
+                Ok(plots::figures(output)?
+                    .into_iter()
+                    .map(|(name, svg)| (out_dir.join(name), svg))
+                    .collect())
+            })
         });
         if let Some(stream) = stream {
             recording::log_provenance(&stream, &provenance.to_markdown())?;
             recording::finish_recording(stream, output)?;
         }
-        figures
-            .join()
-            .unwrap_or_else(|_| Err(Error::Output("the output thread failed".into())))
+        match figures {
+            Some(figures) => figures
+                .join()
+                .unwrap_or_else(|_| Err(Error::Output("the output thread failed".into()))),
+            None => Ok(Vec::new()),
+        }
     })?;
     for (path, text) in files {
         staged.write(&path, text.as_bytes())?;

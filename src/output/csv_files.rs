@@ -159,6 +159,90 @@ impl<W: Write> EstimatesWriter<W> {
     }
 }
 
+/// Records a [`FormattingThread`] takes at a time: with two batches queued and one filling, at
+/// most three batches (about 1.3 MB) are in flight whatever the record's length.
+pub const FORMATTED_BATCH: usize = 1024;
+
+/// An [`EstimatesWriter`] on a thread of its own: records are handed over in batches of
+/// [`FORMATTED_BATCH`] through a channel of two, so that formatting the numbers (a third of a
+/// single filter's run) overlaps the estimator that makes them. The bytes are those of
+/// [`EstimatesWriter`]; an I/O error surfaces at the next batch or at [`FormattingThread::finish`].
+pub struct FormattingThread<W: Write + Send + 'static> {
+    batch: Vec<StepRecord>,
+    batches: Option<std::sync::mpsc::SyncSender<Vec<StepRecord>>>,
+    emptied: std::sync::mpsc::Receiver<Vec<StepRecord>>,
+    worker: Option<std::thread::JoinHandle<std::io::Result<W>>>,
+}
+
+impl<W: Write + Send + 'static> FormattingThread<W> {
+    /// Starts the thread, writing `writer`'s rows into its output.
+    pub fn spawn(writer: EstimatesWriter<W>) -> std::io::Result<Self> {
+        let (batches, incoming) = std::sync::mpsc::sync_channel::<Vec<StepRecord>>(2);
+        let (recycle, emptied) = std::sync::mpsc::channel();
+        let worker = std::thread::Builder::new()
+            .name("estimates-csv".into())
+            .spawn(move || {
+                let mut writer = writer;
+                for mut batch in incoming {
+                    for record in &batch {
+                        writer.push(record)?;
+                    }
+                    batch.clear();
+                    // The sink may be gone already; the buffer is then dropped.
+                    let _ = recycle.send(batch);
+                }
+                writer.finish()
+            })?;
+        Ok(Self {
+            batch: Vec::with_capacity(FORMATTED_BATCH),
+            batches: Some(batches),
+            emptied,
+            worker: Some(worker),
+        })
+    }
+
+    /// Queues the row of `r`.
+    pub fn push(&mut self, r: &StepRecord) -> std::io::Result<()> {
+        self.batch.push(*r);
+        if self.batch.len() >= FORMATTED_BATCH {
+            self.hand_over()?;
+        }
+        Ok(())
+    }
+
+    fn hand_over(&mut self) -> std::io::Result<()> {
+        let next = self
+            .emptied
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(FORMATTED_BATCH));
+        let full = std::mem::replace(&mut self.batch, next);
+        let sent = self.batches.as_ref().is_some_and(|b| b.send(full).is_ok());
+        if sent {
+            Ok(())
+        } else {
+            // The thread stopped: its error is the one to report.
+            self.join().map(|_| ())
+        }
+    }
+
+    fn join(&mut self) -> std::io::Result<W> {
+        self.batches = None;
+        match self.worker.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err(std::io::Error::other("the formatting thread failed")),
+            None => Err(std::io::Error::other("the formatting thread has stopped")),
+        }
+    }
+
+    /// Writes the last rows, flushes and returns the output.
+    pub fn finish(mut self) -> std::io::Result<W> {
+        if !self.batch.is_empty() {
+            self.hand_over()?;
+        }
+        self.join()
+    }
+}
+
 /// The text of an input CSV for an experiment, with its truth columns.
 pub fn experiment_csv(experiment: &Experiment, names: &[&str]) -> String {
     let m = experiment.receivers;

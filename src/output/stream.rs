@@ -4,7 +4,7 @@
 //! sensor's exact pose at each) is all that is kept, for the recording and the figures.
 
 use super::StagedFiles;
-use super::csv_files::EstimatesWriter;
+use super::csv_files::{EstimatesWriter, FormattingThread};
 use super::summary::{Summary, SummaryBuilder};
 use crate::error::Error;
 use crate::model::{Pose, unicycle_step};
@@ -23,7 +23,7 @@ pub const DISPLAY_ROWS: usize = 20_000;
 struct Lane {
     estimator: Estimator,
     path: PathBuf,
-    writer: EstimatesWriter<BufWriter<File>>,
+    writer: FormattingThread<BufWriter<File>>,
     builder: SummaryBuilder,
     display: Vec<StepRecord>,
     rows: usize,
@@ -96,15 +96,17 @@ impl<'a> StreamSink<'a> {
         let temporary = self.staged.temporary_for(&target)?;
         let out = File::create(&temporary)
             .map_err(|e| Error::Output(format!("{}: cannot write: {e}", target.display())))?;
+        let writer = FormattingThread::spawn(EstimatesWriter::new(
+            BufWriter::with_capacity(1 << 16, out),
+            self.scene,
+            self.names,
+            self.receivers,
+        ))
+        .map_err(|e| Error::Output(format!("{}: cannot start writing: {e}", target.display())))?;
         self.lanes.push(Lane {
             estimator,
             path: target,
-            writer: EstimatesWriter::new(
-                BufWriter::with_capacity(1 << 16, out),
-                self.scene,
-                self.names,
-                self.receivers,
-            ),
+            writer,
             builder: SummaryBuilder::for_table(
                 self.scene,
                 self.names.len(),
