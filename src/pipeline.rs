@@ -185,6 +185,15 @@ fn execute_streamed(
             scenario.receivers(),
             source.rows(),
         );
+        if let Some(handle) = opening {
+            sink = sink.with_recording(Box::new(move || {
+                handle.join().unwrap_or_else(|_| {
+                    Err(Error::Output(
+                        "recording: the recording thread failed".into(),
+                    ))
+                })
+            }));
+        }
         let counted = memory.map(|experiment| Counted {
             rows: experiment,
             counter: source.progress.clone(),
@@ -206,15 +215,6 @@ fn execute_streamed(
         let streamed = sink.finish()?;
         output.tables = streamed.tables;
         output.display_poses = Some(streamed.poses);
-        let stream = opening
-            .map(|handle| {
-                handle.join().unwrap_or_else(|_| {
-                    Err(Error::Output(
-                        "recording: the recording thread failed".into(),
-                    ))
-                })
-            })
-            .transpose()?;
         let provenance = hashing.join().unwrap_or_else(|_| {
             Err(InputError::at(
                 Location::WholeFile(scenario.path.clone()),
@@ -226,7 +226,7 @@ fn execute_streamed(
             &streamed.summaries,
             out_dir,
             request,
-            stream,
+            streamed.recording,
             &mut staged,
             started,
             &provenance,
@@ -252,7 +252,8 @@ fn execute_streamed(
 }
 
 /// Writes the outputs of a run that are made at its end into `out_dir` as staged files
-/// (committed by the caller): the recording into `stream` (if any) on this thread, the figures
+/// (committed by the caller): the rest of the recording into `stream` (if any; the sink has sent
+/// the filter's time series) on this thread, the figures
 /// on another, then `summary.json` (from the full-rate tables' `summaries`) with the run time
 /// so far and the run's `provenance`. Returns the summaries.
 #[allow(clippy::too_many_arguments)]
@@ -277,7 +278,8 @@ pub fn write_outputs(
         });
         if let Some(stream) = stream {
             recording::log_provenance(&stream, &provenance.to_markdown())?;
-            recording::finish_recording(stream, output)?;
+            recording::log_after_series(&stream, output)?;
+            recording::close_recording(stream)?;
         }
         match figures {
             Some(figures) => figures

@@ -14,7 +14,7 @@ use elocate::model::Pose;
 use elocate::output::StagedFiles;
 use elocate::output::drawing::dead_reckoned_poses;
 use elocate::output::estimates_csv;
-use elocate::output::stream::{DISPLAY_ROWS, StreamSink};
+use elocate::output::stream::{DISPLAY_ROWS, RECORDING_CHUNK, StreamSink};
 use elocate::output::summary::run_summary;
 use elocate::pipeline::{RunRequest, execute_run};
 use elocate::run::{Estimator, RecordSink, RunOptions, StepRecord, run};
@@ -322,4 +322,60 @@ fn a_run_longer_than_a_second_draws_a_progress_bar_on_a_terminal_only() {
     assert!(terminal.status.success());
     let shown = String::from_utf8_lossy(&terminal.stdout);
     assert!(shown.contains("rows read"), "no bar on a terminal: {shown}");
+}
+
+/// With a recording, the filter's series are sent while the rows stream, in chunks of
+/// RECORDING_CHUNK displayed rows: read back, they hold every displayed row's values in order.
+#[test]
+fn the_recording_gets_the_series_in_chunks_as_the_rows_stream() {
+    use rerun::log::{Chunk, LogMsg};
+    let dir = tempfile::tempdir().unwrap();
+    let rows = 3 * DISPLAY_ROWS + 17;
+    let records = records(rows);
+    let scene = Scenario::load(&repo("scenarios/sphere.toml"), &[])
+        .unwrap()
+        .scene;
+    let (rec, storage) = rerun::RecordingStreamBuilder::new("elocate")
+        .memory()
+        .unwrap();
+    let mut staged = StagedFiles::new();
+    let opened = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = opened.clone();
+    let mut sink = StreamSink::new(dir.path(), &mut staged, scene, scene.names, 3, rows)
+        .with_recording(Box::new(move || {
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+            Ok(rec)
+        }));
+    // Before a chunk of displayed rows is ready nothing is opened; after it, the first chunk
+    // has gone out.
+    let stride = rows.div_ceil(DISPLAY_ROWS);
+    for r in &records[..stride * (RECORDING_CHUNK - 1)] {
+        sink.record(Estimator::Filter, r).unwrap();
+    }
+    assert!(!opened.load(std::sync::atomic::Ordering::SeqCst));
+    for r in &records[stride * (RECORDING_CHUNK - 1)..] {
+        sink.record(Estimator::Filter, r).unwrap();
+    }
+    assert!(opened.load(std::sync::atomic::Ordering::SeqCst));
+    let streamed = sink.finish().unwrap();
+    let rec = streamed.recording.expect("the recording comes back");
+    rec.flush_blocking().unwrap();
+    let shown = &streamed.tables[0].records;
+    let component = rerun::Scalars::descriptor_scalars().component;
+    let mut chunks = 0;
+    let mut values = Vec::new();
+    for message in storage.take() {
+        if let LogMsg::ArrowMsg(_, arrow) = message {
+            let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+            if chunk.entity_path().to_string() == "/state/d/estimate" && !chunk.is_static() {
+                chunks += 1;
+                values.extend(chunk.iter_slices::<f64>(component).flat_map(|s| s.to_vec()));
+            }
+        }
+    }
+    assert_eq!(chunks, shown.len().div_ceil(RECORDING_CHUNK));
+    assert_eq!(values.len(), shown.len());
+    for (value, record) in values.iter().zip(shown) {
+        assert_eq!(*value, record.state[0]);
+    }
 }

@@ -1,7 +1,7 @@
 //! The Rerun recording of a run (SPEC §6): timeline `time` (seconds); the scene in the sensor
 //! frame under `sensor/…` (probe, electrodes, estimated object with its 2σ ellipse, truth,
-//! walls), the world (or corner) frame under `world/…`, and whole time series sent with
-//! `send_columns`: `state/<name>/{estimate,upper,lower,truth}`, `currents/i<k>/{measured,predicted}`,
+//! walls), the world (or corner) frame under `world/…`, and time series sent with
+//! `send_columns`, in chunks as a streamed run makes its rows ([`FilterSeries`]): `state/<name>/{estimate,upper,lower,truth}`, `currents/i<k>/{measured,predicted}`,
 //! `nis/value` (one value per row) with its χ² bounds `nis/{lower95,upper95}`, and the projection
 //! events `filter/projections` (a point per row that made any). Styling is logged once, statically,
 //! and a default blueprint lays the views out. Rerun's 2D views draw +y downwards; every 2D
@@ -10,7 +10,7 @@
 
 use super::drawing::{self, Point};
 use crate::error::Error;
-use crate::run::{Estimator, RunOutput};
+use crate::run::{Estimator, RunOutput, StepRecord};
 use crate::scene::{Drawn, Scene, Shape};
 use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
@@ -115,6 +115,11 @@ pub fn open_recording(path: &Path, scene: &Scene) -> Result<RecordingStream, Err
 /// Logs `output` into an open recording and closes it; the file is complete on return.
 pub fn finish_recording(rec: RecordingStream, output: &RunOutput) -> Result<(), Error> {
     log_run(&rec, output)?;
+    close_recording(rec)
+}
+
+/// Flushes and closes a recording; the file is complete on return.
+pub fn close_recording(rec: RecordingStream) -> Result<(), Error> {
     rec.flush_blocking().map_err(failed)?;
     drop(rec);
     Ok(())
@@ -143,23 +148,29 @@ fn uuid_like() -> String {
     format!("{:x}-{nanos:x}", std::process::id())
 }
 
+/// Sends `values` at `times` to the series at `path`, styled first (name, colour, width) when
+/// `style` (the first chunk of the series).
+#[allow(clippy::too_many_arguments)]
 fn series(
     rec: &RecordingStream,
     path: &str,
     name: &str,
     color: u32,
     width: f32,
+    style: bool,
     times: &TimeColumn,
     values: Vec<f64>,
 ) -> Result<(), Error> {
-    rec.log_static(
-        path,
-        &rerun::SeriesLines::new()
-            .with_names([name])
-            .with_colors([color])
-            .with_widths([width]),
-    )
-    .map_err(failed)?;
+    if style {
+        rec.log_static(
+            path,
+            &rerun::SeriesLines::new()
+                .with_names([name])
+                .with_colors([color])
+                .with_widths([width]),
+        )
+        .map_err(failed)?;
+    }
     rec.send_columns(
         path,
         [times.clone()],
@@ -170,57 +181,166 @@ fn series(
     .map_err(failed)
 }
 
-/// Logs a run into `rec` (any sink: file, memory).
+/// Logs a run into `rec` (any sink: file, memory): the filter's time series in one chunk, then
+/// everything else ([`log_after_series`]).
 pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
-    let records = &output.filter().records;
-    let n = output.states();
-    let times = TimeColumn::new_duration_secs("time", records.iter().map(|r| r.t));
-    let has_truth = records.first().is_some_and(|r| r.truth.is_some());
+    let mut series = FilterSeries::new(output.state_names, output.receivers);
+    series.send(rec, &output.filter().records)?;
+    log_after_series(rec, output)
+}
 
-    for (i, name) in output.state_names.iter().enumerate() {
-        let base = format!("state/{name}");
-        series(
-            rec,
-            &format!("{base}/estimate"),
-            name,
-            ESTIMATE,
-            2.0,
-            &times,
-            records.iter().map(|r| r.state[i]).collect(),
-        )?;
-        series(
-            rec,
-            &format!("{base}/upper"),
-            &format!("{name} + σ"),
-            BAND,
-            1.0,
-            &times,
-            records.iter().map(|r| r.state[i] + r.sd[i]).collect(),
-        )?;
-        series(
-            rec,
-            &format!("{base}/lower"),
-            &format!("{name} − σ"),
-            BAND,
-            1.0,
-            &times,
-            records.iter().map(|r| r.state[i] - r.sd[i]).collect(),
-        )?;
-        if has_truth {
-            series(
-                rec,
-                &format!("{base}/truth"),
-                &format!("true {name}"),
-                TRUTH,
-                1.5,
-                &times,
-                records
-                    .iter()
-                    .map(|r| r.truth.map_or(0.0, |t| t[i]))
-                    .collect(),
-            )?;
+/// The filter's time series sent chunk by chunk, as a streamed run makes its rows:
+/// `state/<name>/{estimate,upper,lower,truth}`, `currents/i<k>/{measured,predicted}`,
+/// `nis/value` and the projection events. Their styling is logged with the first chunk.
+pub struct FilterSeries {
+    names: &'static [&'static str],
+    receivers: usize,
+    styled: bool,
+}
+
+impl FilterSeries {
+    /// The series of a scene's states and m receivers, nothing sent yet.
+    pub fn new(names: &'static [&'static str], receivers: usize) -> Self {
+        Self {
+            names,
+            receivers,
+            styled: false,
         }
     }
+
+    /// Sends the rows of `records` (the next rows of the filter's table, in order).
+    pub fn send(&mut self, rec: &RecordingStream, records: &[StepRecord]) -> Result<(), Error> {
+        if records.is_empty() {
+            return Ok(());
+        }
+        let styled = self.styled;
+        self.styled = true;
+        let times = TimeColumn::new_duration_secs("time", records.iter().map(|r| r.t));
+        let has_truth = records[0].truth.is_some();
+        let line = |path: &str, name: &str, color: u32, width: f32, values: Vec<f64>| {
+            series(rec, path, name, color, width, !styled, &times, values)
+        };
+        for (i, name) in self.names.iter().enumerate() {
+            let base = format!("state/{name}");
+            let values = |f: &dyn Fn(&StepRecord) -> f64| records.iter().map(f).collect();
+            line(
+                &format!("{base}/estimate"),
+                name,
+                ESTIMATE,
+                2.0,
+                values(&|r| r.state[i]),
+            )?;
+            line(
+                &format!("{base}/upper"),
+                &format!("{name} + σ"),
+                BAND,
+                1.0,
+                values(&|r| r.state[i] + r.sd[i]),
+            )?;
+            line(
+                &format!("{base}/lower"),
+                &format!("{name} − σ"),
+                BAND,
+                1.0,
+                values(&|r| r.state[i] - r.sd[i]),
+            )?;
+            if has_truth {
+                line(
+                    &format!("{base}/truth"),
+                    &format!("true {name}"),
+                    TRUTH,
+                    1.5,
+                    values(&|r| r.truth.map_or(0.0, |t| t[i])),
+                )?;
+            }
+        }
+        for k in 0..self.receivers {
+            let base = format!("currents/i{}", k + 1);
+            line(
+                &format!("{base}/predicted"),
+                &format!("predicted i{}", k + 1),
+                ESTIMATE,
+                1.5,
+                records.iter().map(|r| r.predicted[k]).collect(),
+            )?;
+            // Measured currents: rows without a measurement are left out of this series only.
+            let measured: Vec<(f64, f64)> = records
+                .iter()
+                .filter_map(|r| r.measured.map(|m| (r.t, m[k])))
+                .filter(|(_, v)| v.is_finite())
+                .collect();
+            let measured_times =
+                TimeColumn::new_duration_secs("time", measured.iter().map(|m| m.0));
+            series(
+                rec,
+                &format!("{base}/measured"),
+                &format!("measured i{}", k + 1),
+                MEASURED,
+                1.0,
+                !styled,
+                &measured_times,
+                measured.iter().map(|m| m.1).collect(),
+            )?;
+        }
+        let nis: Vec<(f64, f64)> = records
+            .iter()
+            .filter_map(|r| r.nis.map(|v| (r.t, v)))
+            .collect();
+        let nis_times = TimeColumn::new_duration_secs("time", nis.iter().map(|v| v.0));
+        series(
+            rec,
+            "nis/value",
+            "NIS",
+            ESTIMATE,
+            1.5,
+            !styled,
+            &nis_times,
+            nis.iter().map(|v| v.1).collect(),
+        )?;
+        // Projection events: a point at each row that made any.
+        let events: Vec<(f64, f64)> = records
+            .iter()
+            .filter(|r| r.projections > 0)
+            .map(|r| (r.t, f64::from(r.projections)))
+            .collect();
+        if !styled {
+            rec.log_static(
+                "filter/projections",
+                &rerun::SeriesPoints::new()
+                    .with_names(["projections at a row"])
+                    .with_colors([MEASURED])
+                    .with_marker_sizes([3.0]),
+            )
+            .map_err(failed)?;
+        }
+        let event_times = TimeColumn::new_duration_secs("time", events.iter().map(|e| e.0));
+        let columns = rerun::Scalars::new(events.iter().map(|e| e.1))
+            .columns_of_unit_batches()
+            .map_err(failed)?;
+        rec.send_columns("filter/projections", [event_times], columns)
+            .map_err(failed)?;
+        for r in records.iter().filter(|r| r.projections > 0) {
+            rec.set_duration_secs("time", r.t);
+            rec.log(
+                "filter/events",
+                &rerun::TextLog::new(format!(
+                    "{} projection(s) onto the physical domain",
+                    r.projections
+                ))
+                .with_level(rerun::TextLogLevel::DEBUG),
+            )
+            .map_err(failed)?;
+        }
+        Ok(())
+    }
+}
+
+/// Everything of a run but the filter's time series: the other estimators' full-rate tables
+/// (smoother, refinement), the NIS's χ² bounds, and the scene.
+pub fn log_after_series(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
+    let records = &output.filter().records;
+    let n = output.states();
+    let has_truth = records.first().is_some_and(|r| r.truth.is_some());
     // The other estimators' full-rate tables (smoother, refinement) beside the filter's.
     for table in output.tables.iter().skip(1).filter(|t| t.estimator.dense()) {
         let label = table.estimator.label();
@@ -232,53 +352,12 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
                 &format!("{name} ({label})"),
                 other_color(table.estimator),
                 1.5,
+                true,
                 &table_times,
                 table.records.iter().map(|r| r.state[i]).collect(),
             )?;
         }
     }
-    for k in 0..output.receivers {
-        let base = format!("currents/i{}", k + 1);
-        series(
-            rec,
-            &format!("{base}/predicted"),
-            &format!("predicted i{}", k + 1),
-            ESTIMATE,
-            1.5,
-            &times,
-            records.iter().map(|r| r.predicted[k]).collect(),
-        )?;
-        // Measured currents: rows without a measurement are left out of this series only.
-        let measured: Vec<(f64, f64)> = records
-            .iter()
-            .filter_map(|r| r.measured.map(|m| (r.t, m[k])))
-            .filter(|(_, v)| v.is_finite())
-            .collect();
-        let measured_times = TimeColumn::new_duration_secs("time", measured.iter().map(|m| m.0));
-        series(
-            rec,
-            &format!("{base}/measured"),
-            &format!("measured i{}", k + 1),
-            MEASURED,
-            1.0,
-            &measured_times,
-            measured.iter().map(|m| m.1).collect(),
-        )?;
-    }
-    let nis: Vec<(f64, f64)> = records
-        .iter()
-        .filter_map(|r| r.nis.map(|v| (r.t, v)))
-        .collect();
-    let nis_times = TimeColumn::new_duration_secs("time", nis.iter().map(|v| v.0));
-    series(
-        rec,
-        "nis/value",
-        "NIS",
-        ESTIMATE,
-        1.5,
-        &nis_times,
-        nis.iter().map(|v| v.1).collect(),
-    )?;
     // The χ² bounds are constant: a line from the first to the last row.
     let (lower, upper) = drawing::chi_square_95(output.receivers);
     let ends = [records[0].t, records[records.len() - 1].t];
@@ -289,6 +368,7 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
         "χ² 2.5 %",
         TRUTH,
         1.0,
+        true,
         &end_times,
         vec![lower; 2],
     )?;
@@ -298,41 +378,10 @@ pub fn log_run(rec: &RecordingStream, output: &RunOutput) -> Result<(), Error> {
         "χ² 97.5 %",
         TRUTH,
         1.0,
+        true,
         &end_times,
         vec![upper; 2],
     )?;
-    // Projection events: a point at each row that made any.
-    let events: Vec<(f64, f64)> = records
-        .iter()
-        .filter(|r| r.projections > 0)
-        .map(|r| (r.t, f64::from(r.projections)))
-        .collect();
-    rec.log_static(
-        "filter/projections",
-        &rerun::SeriesPoints::new()
-            .with_names(["projections at a row"])
-            .with_colors([MEASURED])
-            .with_marker_sizes([3.0]),
-    )
-    .map_err(failed)?;
-    let event_times = TimeColumn::new_duration_secs("time", events.iter().map(|e| e.0));
-    let columns = rerun::Scalars::new(events.iter().map(|e| e.1))
-        .columns_of_unit_batches()
-        .map_err(failed)?;
-    rec.send_columns("filter/projections", [event_times], columns)
-        .map_err(failed)?;
-    for r in records.iter().filter(|r| r.projections > 0) {
-        rec.set_duration_secs("time", r.t);
-        rec.log(
-            "filter/events",
-            &rerun::TextLog::new(format!(
-                "{} projection(s) onto the physical domain",
-                r.projections
-            ))
-            .with_level(rerun::TextLogLevel::DEBUG),
-        )
-        .map_err(failed)?;
-    }
     log_scene(rec, output, n, has_truth)
 }
 

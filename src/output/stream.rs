@@ -1,16 +1,20 @@
 //! The sink of a streamed run: every record goes, as the estimators make it, to its CSV
 //! (`estimates.csv`, `smoothed.csv`, `refined.csv`, written row by row into staged files) and
 //! to its summary; a thinned display copy (at most [`DISPLAY_ROWS`] rows per table, with the
-//! sensor's exact pose at each) is all that is kept, for the recording and the figures.
+//! sensor's exact pose at each) is all that is kept, for the recording and the figures. With a
+//! recording, the filter's time series go to it as they are made, [`RECORDING_CHUNK`] displayed
+//! rows at a time; the scene and the other tables follow at the end.
 
 use super::StagedFiles;
 use super::csv_files::{EstimatesWriter, FormattingThread};
+use super::recording::FilterSeries;
 use super::summary::{Summary, SummaryBuilder};
 use crate::error::Error;
 use crate::model::{Pose, unicycle_step};
 use crate::run::{EstimateTable, Estimator, RecordSink, RunOutput, StepRecord, TableSink};
 use crate::scene::Scene;
 use nalgebra::Vector2;
+use rerun::RecordingStream;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -18,6 +22,34 @@ use std::path::{Path, PathBuf};
 /// Most rows of a table the recording and the figures show: a longer record is shown at every
 /// ⌈rows / DISPLAY_ROWS⌉-th row (and its last), its CSV keeping every row.
 pub const DISPLAY_ROWS: usize = 20_000;
+
+/// Displayed rows of the filter's table sent to the recording at a time.
+pub const RECORDING_CHUNK: usize = 2048;
+
+/// Opens the recording when its first rows are ready (it may be opening on another thread).
+pub type OpenRecording<'a> = Box<dyn FnOnce() -> Result<RecordingStream, Error> + Send + 'a>;
+
+/// The recording of a streamed run, if it has one.
+enum Recording<'a> {
+    None,
+    Opening(OpenRecording<'a>),
+    Open(RecordingStream),
+}
+
+impl Recording<'_> {
+    fn stream(&mut self) -> Result<Option<&RecordingStream>, Error> {
+        if let Self::Opening(_) = self {
+            let Self::Opening(open) = std::mem::replace(self, Self::None) else {
+                unreachable!("just matched")
+            };
+            *self = Self::Open(open()?);
+        }
+        Ok(match self {
+            Self::Open(stream) => Some(stream),
+            _ => None,
+        })
+    }
+}
 
 /// One full-rate table as it streams.
 struct Lane {
@@ -43,6 +75,10 @@ pub struct StreamSink<'a> {
     pose: Pose,
     previous: Option<StepRecord>,
     poses: Vec<Pose>,
+    recording: Recording<'a>,
+    series: FilterSeries,
+    /// Displayed rows of the filter's table already sent to the recording.
+    sent: usize,
 }
 
 /// What a streamed run kept: the display tables (dense ones thinned, the hypotheses' tracks
@@ -54,6 +90,8 @@ pub struct Streamed {
     pub poses: Vec<Pose>,
     /// Each full-rate table's summary, the filter's first.
     pub summaries: Vec<(Estimator, SummaryBuilder)>,
+    /// The recording, the filter's time series sent, the rest still to log.
+    pub recording: Option<RecordingStream>,
 }
 
 impl<'a> StreamSink<'a> {
@@ -82,7 +120,29 @@ impl<'a> StreamSink<'a> {
             },
             previous: None,
             poses: Vec::new(),
+            recording: Recording::None,
+            series: FilterSeries::new(names, receivers),
+            sent: 0,
         }
+    }
+
+    /// Also sends the filter's time series to a recording, opened by `open` when the first
+    /// chunk is ready.
+    pub fn with_recording(mut self, open: OpenRecording<'a>) -> Self {
+        self.recording = Recording::Opening(open);
+        self
+    }
+
+    /// Sends the filter's displayed rows not yet sent.
+    fn send_series(&mut self) -> Result<(), Error> {
+        let Some(stream) = self.recording.stream()? else {
+            return Ok(());
+        };
+        if let Some(lane) = self.lanes.iter().find(|l| l.estimator == Estimator::Filter) {
+            self.series.send(stream, &lane.display[self.sent..])?;
+            self.sent = lane.display.len();
+        }
+        Ok(())
     }
 
     fn lane(&mut self, estimator: Estimator) -> Result<&mut Lane, Error> {
@@ -119,8 +179,13 @@ impl<'a> StreamSink<'a> {
         Ok(self.lanes.last_mut().expect("just pushed"))
     }
 
-    /// Flushes the CSVs and returns what was kept.
-    pub fn finish(self) -> Result<Streamed, Error> {
+    /// Flushes the CSVs, sends the last of the filter's series, and returns what was kept.
+    pub fn finish(mut self) -> Result<Streamed, Error> {
+        self.send_series()?;
+        let recording = match self.recording {
+            Recording::Open(stream) => Some(stream),
+            _ => None,
+        };
         let mut tables = Vec::new();
         let mut summaries = Vec::new();
         for lane in self.lanes {
@@ -139,6 +204,7 @@ impl<'a> StreamSink<'a> {
             tables,
             poses: self.poses,
             summaries,
+            recording,
         })
     }
 }
@@ -175,9 +241,22 @@ impl RecordSink for StreamSink<'_> {
         lane.rows += 1;
         if shown && estimator == Estimator::Filter {
             self.poses.push(pose);
+            if !matches!(self.recording, Recording::None)
+                && lane_display_len(&self.lanes) >= self.sent + RECORDING_CHUNK
+            {
+                self.send_series()?;
+            }
         }
         Ok(())
     }
+}
+
+/// Displayed rows of the filter's lane.
+fn lane_display_len(lanes: &[Lane]) -> usize {
+    lanes
+        .iter()
+        .find(|l| l.estimator == Estimator::Filter)
+        .map_or(0, |l| l.display.len())
 }
 
 /// The summaries of a streamed run, at `runtime_s`.
