@@ -130,26 +130,8 @@ impl<const M: usize> MeasurementModel<M> {
 
     /// R with the spheres' multipole coefficients κ_1..κ_L given.
     fn resistance_with_kappa(&self, world: &World, kappa: &[f64]) -> SMatrix<f64, M, M> {
-        let mut r = self.spheres_in_free_space(world, kappa);
-        if let Some(corner) = &world.corner {
-            r += self.wall_term(corner);
-        }
-        r
-    }
-
-    /// A + S: the free space and every sphere of `world`, without its walls.
-    fn spheres_in_free_space(&self, world: &World, kappa: &[f64]) -> SMatrix<f64, M, M> {
-        let mut r = self.free_space;
-        for sphere in world.spheres() {
-            r += sphere_resistance_with_kappa(
-                &self.probe,
-                self.medium_conductivity,
-                sphere,
-                kappa,
-                (&self.bonnet.0, &self.bonnet.1),
-            );
-        }
-        r
+        let walls = world.corner.as_ref().map(|corner| self.wall_term(corner));
+        self.resistance_beside(world, walls.as_ref(), kappa)
     }
 
     /// The walls' part Wx + Wy + C of R. It does not depend on the spheres, so that worlds with
@@ -163,10 +145,23 @@ impl<const M: usize> MeasurementModel<M> {
     fn resistance_beside(
         &self,
         world: &World,
-        walls: &SMatrix<f64, M, M>,
+        walls: Option<&SMatrix<f64, M, M>>,
         kappa: &[f64],
     ) -> SMatrix<f64, M, M> {
-        self.spheres_in_free_space(world, kappa) + walls
+        let mut r = self.free_space;
+        for sphere in world.spheres() {
+            r += sphere_resistance_with_kappa(
+                &self.probe,
+                self.medium_conductivity,
+                sphere,
+                kappa,
+                (&self.bonnet.0, &self.bonnet.1),
+            );
+        }
+        if let Some(walls) = walls {
+            r += walls;
+        }
+        r
     }
 
     /// κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.
@@ -199,9 +194,9 @@ impl<const M: usize> MeasurementModel<M> {
         let r = match chi {
             Some(chi) => {
                 let kappa = self.kappa_of_contrast(chi);
-                self.resistance_beside(world, walls, &kappa[..self.order])
+                self.resistance_beside(world, Some(walls), &kappa[..self.order])
             }
-            None => self.resistance_beside(world, walls, self.kappa()),
+            None => self.resistance_beside(world, Some(walls), self.kappa()),
         };
         currents_from_resistance(r, self.voltage).map(|i| i.component_mul(&self.gains))
     }
