@@ -2,8 +2,10 @@
 # walls by images, six states dx, dy, theta_c, d, theta, a), for timing elocate against it side by
 # side on the same record. It reads the scenario's record and starts from the scenario's
 # `[filter] initial`, so it is the single filter (`filter.search = "off"`), projected for h only.
-# Usage: python3 tools/filterpy_corner.py SCENARIO.toml [CSV] [OUT.csv]
-# Needs numpy and filterpy (pip install filterpy). Prints rows and seconds of filtering on stderr.
+# Usage: python3 tools/filterpy_corner.py SCENARIO.toml [CSV] [OUT.csv [EVERY]]
+# (CSV "" for the scenario's own data.) OUT.csv gets t, the six states and their standard
+# deviations after each row's update, every EVERY-th row (1: all). Needs numpy and filterpy
+# (pip install filterpy). Prints rows and seconds of filtering on stderr.
 import sys, time, tomllib, os, numpy as np
 from filterpy.kalman import UnscentedKalmanFilter, MerweScaledSigmaPoints
 
@@ -12,6 +14,7 @@ with open(scenario_path, "rb") as f:
     sc = tomllib.load(f)
 data_path = sys.argv[2] if len(sys.argv) > 2 and sys.argv[2] else os.path.join(os.path.dirname(scenario_path), sc["data"])
 out = sys.argv[3] if len(sys.argv) > 3 else None
+every = int(sys.argv[4]) if len(sys.argv) > 4 else 1
 assert sc["scene"] == "corner" and sc.get("model", {}).get("multipole_order", 8) == 1
 E = np.array([[e["x"], e.get("y", 0.0)] for e in sc["sensor"]["electrodes"]])
 Rad = np.array([e["radius"] for e in sc["sensor"]["electrodes"]])
@@ -76,4 +79,4 @@ for k in range(len(t)):
         ukf.Q = np.diag(q * dt); ukf.predict(dt=dt)
 print(f"{len(t)} rows, filtering {time.perf_counter() - start:.2f} s", file=sys.stderr)
 if out:
-    np.savetxt(out, np.array(rows), delimiter=",", header="t," + ",".join(names + ["sd_" + k for k in names]), comments="")
+    np.savetxt(out, np.array(rows)[::every], delimiter=",", fmt="%.17g", header="t," + ",".join(names + ["sd_" + k for k in names]), comments="")
