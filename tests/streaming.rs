@@ -225,14 +225,19 @@ fn records(rows: usize) -> Vec<StepRecord> {
         .collect()
 }
 
-#[test]
-fn a_long_table_is_shown_thinned_with_exact_poses_and_written_whole() {
-    let dir = tempfile::tempdir().unwrap();
+/// A long table (3 × DISPLAY_ROWS + 17 rows, shown at every 4th) of the sphere scene.
+fn long_table() -> (usize, Vec<StepRecord>, &'static elocate::scene::Scene) {
     let rows = 3 * DISPLAY_ROWS + 17;
-    let records = records(rows);
     let scene = Scenario::load(&repo("scenarios/sphere.toml"), &[])
         .unwrap()
         .scene;
+    (rows, records(rows), scene)
+}
+
+#[test]
+fn a_long_table_is_shown_thinned_with_exact_poses_and_written_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rows, records, scene) = long_table();
     let mut staged = StagedFiles::new();
     let mut sink = StreamSink::new(dir.path(), &mut staged, scene, scene.names, 3, rows);
     for r in &records {
@@ -330,11 +335,7 @@ fn a_run_longer_than_a_second_draws_a_progress_bar_on_a_terminal_only() {
 fn the_recording_gets_the_series_in_chunks_as_the_rows_stream() {
     use rerun::log::{Chunk, LogMsg};
     let dir = tempfile::tempdir().unwrap();
-    let rows = 3 * DISPLAY_ROWS + 17;
-    let records = records(rows);
-    let scene = Scenario::load(&repo("scenarios/sphere.toml"), &[])
-        .unwrap()
-        .scene;
+    let (rows, records, scene) = long_table();
     let (rec, storage) = rerun::RecordingStreamBuilder::new("elocate")
         .memory()
         .unwrap();

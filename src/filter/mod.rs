@@ -35,14 +35,7 @@ pub trait System<const N: usize, const M: usize> {
         plus: &SMatrix<f64, N, N>,
         minus: &SMatrix<f64, N, N>,
     ) -> Option<(SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>)> {
-        let z0 = self.observe(center)?;
-        let mut zp = SMatrix::<f64, M, N>::zeros();
-        let mut zm = SMatrix::<f64, M, N>::zeros();
-        for i in 0..N {
-            zp.set_column(i, &self.observe(&plus.column(i).into_owned())?);
-            zm.set_column(i, &self.observe(&minus.column(i).into_owned())?);
-        }
-        Some((z0, zp, zm))
+        observe_each(center, plus, minus, |x| self.observe(x))
     }
 
     /// Projects `x` onto the physical domain in place; `true` if it moved.
@@ -54,4 +47,22 @@ pub trait System<const N: usize, const M: usize> {
     fn is_angle(&self, _i: usize) -> bool {
         false
     }
+}
+
+/// `observe` at the centre and at every column of `plus` and `minus`; `None` if it fails at one.
+#[allow(clippy::type_complexity)]
+pub fn observe_each<const N: usize, const M: usize>(
+    center: &SVector<f64, N>,
+    plus: &SMatrix<f64, N, N>,
+    minus: &SMatrix<f64, N, N>,
+    observe: impl Fn(&SVector<f64, N>) -> Option<SVector<f64, M>>,
+) -> Option<(SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>)> {
+    let z0 = observe(center)?;
+    let mut zp = SMatrix::<f64, M, N>::zeros();
+    let mut zm = SMatrix::<f64, M, N>::zeros();
+    for i in 0..N {
+        zp.set_column(i, &observe(&plus.column(i).into_owned())?);
+        zm.set_column(i, &observe(&minus.column(i).into_owned())?);
+    }
+    Some((z0, zp, zm))
 }

@@ -7,7 +7,7 @@
 
 use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
-use crate::filter::System;
+use crate::filter::{System, observe_each};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
 use crate::world::{Background, StaticWorld, polar_at};
@@ -207,14 +207,7 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
                 scene_currents(&self.model, scene, x)
             }
         };
-        let z0 = observe(center)?;
-        let mut zp = SMatrix::<f64, M, N>::zeros();
-        let mut zm = SMatrix::<f64, M, N>::zeros();
-        for i in 0..N {
-            zp.set_column(i, &observe(&plus.column(i).into_owned())?);
-            zm.set_column(i, &observe(&minus.column(i).into_owned())?);
-        }
-        Some((z0, zp, zm))
+        observe_each(center, plus, minus, observe)
     }
 
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
