@@ -380,3 +380,45 @@ fn the_recording_gets_the_series_in_chunks_as_the_rows_stream() {
         assert_eq!(*value, record.state[0]);
     }
 }
+
+/// The formatting thread writes the bytes of `estimates_csv`, and a write that fails on its
+/// thread is reported to the sink (at a later batch or at the end), never lost.
+#[test]
+fn the_formatting_thread_writes_the_same_bytes_and_reports_a_failed_write() {
+    use elocate::output::csv_files::{EstimatesWriter, FORMATTED_BATCH, FormattingThread};
+    let (rows, records, scene) = long_table();
+    let mut thread =
+        FormattingThread::spawn(EstimatesWriter::new(Vec::new(), scene, scene.names, 3)).unwrap();
+    for r in &records {
+        thread.push(r).unwrap();
+    }
+    let written = thread.finish().unwrap();
+    assert_eq!(
+        String::from_utf8(written).unwrap(),
+        estimates_csv(scene, scene.names, 3, &records)
+    );
+    assert!(rows > 4 * FORMATTED_BATCH, "several batches");
+
+    /// Accepts 100 kB, then fails.
+    struct Full(usize);
+    impl std::io::Write for Full {
+        fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+            if self.0 + bytes.len() > 100_000 {
+                return Err(std::io::Error::other("disk full"));
+            }
+            self.0 += bytes.len();
+            Ok(bytes.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let mut thread =
+        FormattingThread::spawn(EstimatesWriter::new(Full(0), scene, scene.names, 3)).unwrap();
+    let pushed = records.iter().try_for_each(|r| thread.push(r));
+    let error = match pushed {
+        Err(e) => e,
+        Ok(()) => thread.finish().map(|_| ()).unwrap_err(),
+    };
+    assert_eq!(error.to_string(), "disk full");
+}

@@ -239,24 +239,17 @@ impl RecordSink for StreamSink<'_> {
             lane.display.push(*record);
         }
         lane.rows += 1;
+        let displayed = lane.display.len();
         if shown && estimator == Estimator::Filter {
             self.poses.push(pose);
             if !matches!(self.recording, Recording::None)
-                && lane_display_len(&self.lanes) >= self.sent + RECORDING_CHUNK
+                && displayed >= self.sent + RECORDING_CHUNK
             {
                 self.send_series()?;
             }
         }
         Ok(())
     }
-}
-
-/// Displayed rows of the filter's lane.
-fn lane_display_len(lanes: &[Lane]) -> usize {
-    lanes
-        .iter()
-        .find(|l| l.estimator == Estimator::Filter)
-        .map_or(0, |l| l.display.len())
 }
 
 /// The summaries of a streamed run, at `runtime_s`.
