@@ -313,12 +313,14 @@ impl FilterSeries {
             )
             .map_err(failed)?;
         }
-        let event_times = TimeColumn::new_duration_secs("time", events.iter().map(|e| e.0));
-        let columns = rerun::Scalars::new(events.iter().map(|e| e.1))
-            .columns_of_unit_batches()
-            .map_err(failed)?;
-        rec.send_columns("filter/projections", [event_times], columns)
-            .map_err(failed)?;
+        if !events.is_empty() {
+            let event_times = TimeColumn::new_duration_secs("time", events.iter().map(|e| e.0));
+            let columns = rerun::Scalars::new(events.iter().map(|e| e.1))
+                .columns_of_unit_batches()
+                .map_err(failed)?;
+            rec.send_columns("filter/projections", [event_times], columns)
+                .map_err(failed)?;
+        }
         for r in records.iter().filter(|r| r.projections > 0) {
             rec.set_duration_secs("time", r.t);
             rec.log(
