@@ -420,8 +420,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .map(|(k, z, weights)| {
             let (r, j) = residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)?;
             let x = system.transport(&far, &poses[*k]);
-            let free = system.observe(&x)?;
-            Some((r, j, free, *weights, system.background(&x)))
+            let background = system.background(&x);
+            let free = system.observe_beside(&background, &x)?;
+            Some((r, j, free, *weights, background))
         })
         .collect();
     let a_ref = 0.1 * spread.probe_length;
