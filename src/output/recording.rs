@@ -1,10 +1,11 @@
 //! The Rerun recording of a run (SPEC §6): timeline `time` (seconds); the scene in the sensor
 //! frame under `sensor/…` (probe, electrodes, estimated object with its 2σ ellipse, truth,
 //! walls), the world (or corner) frame under `world/…`, and time series sent with
-//! `send_columns`, in chunks as a streamed run makes its rows ([`FilterSeries`]): `state/<name>/{estimate,upper,lower,truth}`, `currents/i<k>/{measured,predicted}`,
+//! `send_columns`, in chunks as a streamed run makes its rows ([`FilterSeries`]):
+//! `state/<name>/{estimate,upper,lower,truth}`, `currents/i<k>/{measured,predicted}`,
 //! `nis/value` (one value per row) with its χ² bounds `nis/{lower95,upper95}`, and the projection
-//! events `filter/projections` (a point per row that made any). Styling is logged once, statically,
-//! and a default blueprint lays the views out. Rerun's 2D views draw +y downwards; every 2D
+//! events `filter/projections` (a point per row that made any). Styling is logged once,
+//! statically, with a series' first chunk, and a default blueprint lays the views out. Rerun's 2D views draw +y downwards; every 2D
 //! point is logged as (x, −y) so that the views read like the paper's figures, y to the left
 //! (sensor frame) or up (world frame).
 
