@@ -329,6 +329,28 @@ pub struct Counts {
     pub has_truth: bool,
 }
 
+impl Counts {
+    /// Counts a row of m receivers in.
+    fn count(&mut self, row: &Row, receivers: usize) {
+        let missing = row.cells[..receivers].iter().filter(|c| c.is_nan()).count();
+        self.missing_cells += missing;
+        if missing < receivers {
+            self.measured_rows += 1;
+        }
+        if missing > 0 && missing < receivers {
+            self.partial_rows += 1;
+        }
+    }
+}
+
+/// An error met while reading the CSV `path`, as an input error.
+fn as_input_error(path: &Path, error: Error) -> InputError {
+    match error {
+        Error::Input(e) => e,
+        other => InputError::at(Location::WholeFile(path.to_path_buf()), other.to_string()),
+    }
+}
+
 /// A record read from the start, as many times as an estimator needs: an [`Experiment`] in
 /// memory, or a [`CsvSource`] that parses its file again at every pass and holds no rows.
 pub trait Rows: Sync {
@@ -644,10 +666,7 @@ pub fn parse_experiment(
             experiment.push(row, n);
             Ok(())
         })
-        .map_err(|e| match e {
-            Error::Input(e) => e,
-            other => InputError::at(Location::WholeFile(path.to_path_buf()), other.to_string()),
-        })?;
+        .map_err(|e| as_input_error(path, e))?;
     Ok(experiment)
 }
 
@@ -707,7 +726,7 @@ impl CsvSource {
             ignored: Vec::new(),
             progress,
         };
-        let (mut measured, mut partial, mut cells) = (0, 0, 0);
+        let mut counts = Counts::default();
         let mut kept: Option<Experiment> =
             (keep > 0).then(|| Experiment::empty(path, receivers, false, Vec::new()));
         let n = states.len();
@@ -723,27 +742,13 @@ impl CsvSource {
                     Some(experiment) => experiment.push(row, n),
                     None => {}
                 }
-                let missing = row.cells[..receivers].iter().filter(|c| c.is_nan()).count();
-                cells += missing;
-                if missing < receivers {
-                    measured += 1;
-                }
-                if missing > 0 && missing < receivers {
-                    partial += 1;
-                }
+                counts.count(row, receivers);
                 Ok(())
             })
-            .map_err(|e| match e {
-                Error::Input(e) => e,
-                other => InputError::at(Location::WholeFile(path.to_path_buf()), other.to_string()),
-            })?;
+            .map_err(|e| as_input_error(path, e))?;
         source.rows = rows;
-        source.counts = Counts {
-            measured_rows: measured,
-            partial_rows: partial,
-            missing_cells: cells,
-            has_truth: layout.with_truth,
-        };
+        counts.has_truth = layout.with_truth;
+        source.counts = counts;
         source.ignored = layout.ignored;
         if let Some(experiment) = kept.as_mut() {
             experiment.ignored = source.ignored.clone();
@@ -816,5 +821,185 @@ impl Rows for CsvSource {
             .into());
         }
         Ok(())
+    }
+}
+
+/// Rows a [`ReadAhead`] hands over at a time.
+const READ_AHEAD_BATCH: usize = 256;
+
+/// What the reader thread of a [`ReadAhead`] sends: rows in order, then how the read ended.
+enum ReadMessage {
+    Rows(Vec<Row>),
+    End(Result<(), InputError>),
+}
+
+/// What a [`ReadAhead`]'s reader learns of the whole file, set as soon as it has read it.
+#[derive(Debug, Default)]
+struct ReadEnd {
+    rows: std::sync::OnceLock<usize>,
+    counts: std::sync::OnceLock<Counts>,
+    ignored: std::sync::OnceLock<Vec<String>>,
+}
+
+/// An input CSV read on a thread of its own while the one estimator that needs it (the single
+/// filter of `search = "off"`) reads its rows: parsing overlaps filtering instead of coming
+/// before it. Every cell is checked as before, and an error in the file wins over any error its
+/// reader meets first (a numerical failure at row 1 of a file whose row 2,000 is malformed is
+/// reported as the malformed row); but rows are handed over before the whole file has been
+/// checked, so a caller must not commit anything until the pass has returned. Its one pass
+/// holds every row read ahead of the filter (the reader is the faster, so nearly all of them):
+/// meant for files small enough to be held in memory. The number of rows, what they lack and
+/// the ignored columns are known as soon as the reader has read the whole file (long before
+/// the filter has), and in any case once the pass has returned; before, [`Rows::rows`] is 0 and
+/// [`ReadAhead::row_count`] unset.
+pub struct ReadAhead {
+    path: PathBuf,
+    receivers: usize,
+    incoming: std::sync::Mutex<Option<std::sync::mpsc::Receiver<ReadMessage>>>,
+    reader: std::sync::Mutex<Option<std::thread::JoinHandle<()>>>,
+    end: std::sync::Arc<ReadEnd>,
+    progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl ReadAhead {
+    /// Starts reading the CSV `path` for m receivers and a scene's `states`. The reader counts
+    /// the rows it reads into `progress`, as does the pass, and sets `total` to twice the
+    /// number of rows once it knows it.
+    pub fn start(
+        path: &Path,
+        receivers: usize,
+        states: &'static [&'static str],
+        progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
+        total: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    ) -> Result<Self, Error> {
+        let (sender, incoming) = std::sync::mpsc::channel();
+        let end = std::sync::Arc::new(ReadEnd::default());
+        let learnt = end.clone();
+        let source = CsvSource {
+            path: path.to_path_buf(),
+            receivers,
+            states: states.to_vec(),
+            rows: 0,
+            counts: Counts::default(),
+            ignored: Vec::new(),
+            progress: progress.clone(),
+        };
+        let reader = std::thread::Builder::new()
+            .name("csv-reader".into())
+            .spawn(move || {
+                let mut counts = Counts::default();
+                let mut batch = Vec::with_capacity(READ_AHEAD_BATCH);
+                let read = source.read(&mut |_, row| {
+                    counts.count(row, receivers);
+                    batch.push(*row);
+                    if batch.len() == READ_AHEAD_BATCH {
+                        let full =
+                            std::mem::replace(&mut batch, Vec::with_capacity(READ_AHEAD_BATCH));
+                        // The pass is gone: stop reading.
+                        sender
+                            .send(ReadMessage::Rows(full))
+                            .map_err(|_| Error::Output("the pass has stopped".into()))?;
+                    }
+                    Ok(())
+                });
+                let read =
+                    read.map_err(|e| as_input_error(&source.path, e))
+                        .map(|(rows, layout)| {
+                            counts.has_truth = layout.with_truth;
+                            total.store(2 * rows as u64, std::sync::atomic::Ordering::Relaxed);
+                            let _ = learnt.counts.set(counts);
+                            let _ = learnt.ignored.set(layout.ignored);
+                            // Last: a reader of the count finds the rest set.
+                            let _ = learnt.rows.set(rows);
+                        });
+                if !batch.is_empty() {
+                    let _ = sender.send(ReadMessage::Rows(batch));
+                }
+                let _ = sender.send(ReadMessage::End(read));
+            })
+            .map_err(|e| Error::Output(format!("cannot start reading {}: {e}", path.display())))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            receivers,
+            incoming: std::sync::Mutex::new(Some(incoming)),
+            reader: std::sync::Mutex::new(Some(reader)),
+            end,
+            progress,
+        })
+    }
+
+    /// The number of rows, set when the reader has read the whole file without an error.
+    pub fn row_count(&self) -> &std::sync::OnceLock<usize> {
+        &self.end.rows
+    }
+
+    /// Columns that were ignored, once the whole file has been read.
+    pub fn ignored(&self) -> &[String] {
+        self.end.ignored.get().map_or(&[], Vec::as_slice)
+    }
+}
+
+impl Drop for ReadAhead {
+    fn drop(&mut self) {
+        // A reader still going stops at its next batch, the channel being closed.
+        if let Ok(mut incoming) = self.incoming.lock() {
+            incoming.take();
+        }
+        if let Some(reader) = self.reader.lock().ok().and_then(|mut r| r.take()) {
+            let _ = reader.join();
+        }
+    }
+}
+
+impl Rows for ReadAhead {
+    fn path(&self) -> &Path {
+        &self.path
+    }
+    fn rows(&self) -> usize {
+        self.end.rows.get().copied().unwrap_or(0)
+    }
+    fn receivers(&self) -> usize {
+        self.receivers
+    }
+    fn counts(&self) -> Counts {
+        self.end.counts.get().copied().unwrap_or_default()
+    }
+    /// The one pass: every row as the reader hands it over. After an error of `visit`, the
+    /// rest of the file is still read, and an error in it is returned instead.
+    fn pass(&self, visit: &mut dyn FnMut(usize, &Row) -> Result<(), Error>) -> Result<(), Error> {
+        let incoming = self
+            .incoming
+            .lock()
+            .ok()
+            .and_then(|mut i| i.take())
+            .ok_or_else(|| {
+                Error::Output(format!("{}: read ahead a second time", self.path.display()))
+            })?;
+        let mut k = 0;
+        let mut failure: Option<Error> = None;
+        for message in incoming {
+            match message {
+                ReadMessage::Rows(rows) if failure.is_none() => {
+                    for row in &rows {
+                        if let Err(e) = visit(k, row) {
+                            failure = Some(e);
+                            break;
+                        }
+                        k += 1;
+                        if k % 1024 == 0 {
+                            self.progress
+                                .fetch_add(1024, std::sync::atomic::Ordering::Relaxed);
+                        }
+                    }
+                }
+                ReadMessage::Rows(_) => {}
+                ReadMessage::End(Ok(())) => return failure.map_or(Ok(()), Err),
+                ReadMessage::End(Err(e)) => return Err(e.into()),
+            }
+        }
+        Err(Error::Output(format!(
+            "{}: the reading thread failed",
+            self.path.display()
+        )))
     }
 }

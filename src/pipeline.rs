@@ -5,7 +5,7 @@
 //! bar of a long run on a terminal.
 
 use crate::error::{Error, InputError, Location};
-use crate::experiment::{Counts, CsvSource, Experiment, Row, Rows, read_experiment};
+use crate::experiment::{Counts, CsvSource, Experiment, ReadAhead, Row, Rows, read_experiment};
 use crate::output::stream::{StreamSink, summaries_of};
 use crate::output::summary::{RunSummary, SummaryBuilder, run_summary_of};
 use crate::output::{StagedFiles, Summary, plots, recording};
@@ -121,7 +121,29 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         .unwrap_or_else(|| default_out_dir(&scenario.path));
     let data = data_path(&scenario, request.data.as_deref())?;
     let progress = Progress::start(request.progress, &scenario.path);
+    // The single filter reads a file of up to READ_AHEAD_BYTES as it is parsed.
+    let read_ahead = scenario.filter.search == Search::Off
+        && !(request.smooth || request.refine)
+        && request.in_memory_rows != Some(0)
+        && std::fs::metadata(&data).is_ok_and(|m| m.is_file() && m.len() <= READ_AHEAD_BYTES);
     let result = (|| {
+        if read_ahead {
+            let source = ReadAhead::start(
+                &data,
+                scenario.receivers(),
+                scenario.state_names(),
+                progress.counter(),
+                progress.total.clone(),
+            )?;
+            return execute_streamed(
+                request,
+                &scenario,
+                &out_dir,
+                &data,
+                Input::ReadAhead(&source),
+                started,
+            );
+        }
         let (source, kept) = CsvSource::open_keeping(
             &data,
             scenario.receivers(),
@@ -147,8 +169,10 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
             &scenario,
             &out_dir,
             &data,
-            &source,
-            memory.as_ref(),
+            Input::Checked {
+                source: &source,
+                memory: memory.as_ref(),
+            },
             started,
         )
     })();
@@ -156,14 +180,30 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     result
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Files of up to this many bytes (some 130,000 corner rows) are read by a single filter as they
+/// are parsed ([`ReadAhead`]), the rows parsed ahead of the filter being held until it takes
+/// them; larger ones are checked in a pass of their own first.
+pub const READ_AHEAD_BYTES: u64 = 16 << 20;
+
+/// The record of a run as the estimators read it.
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    /// Checked in a pass of its own (and held in memory when short or when the smoother or the
+    /// refinement needs it).
+    Checked {
+        source: &'a CsvSource,
+        memory: Option<&'a Experiment>,
+    },
+    /// Read as the single filter goes.
+    ReadAhead(&'a ReadAhead),
+}
+
 fn execute_streamed(
     request: &RunRequest,
     scenario: &Scenario,
     out_dir: &Path,
     data: &Path,
-    source: &CsvSource,
-    memory: Option<&Experiment>,
+    input: Input<'_>,
     started: Instant,
 ) -> Result<RunReport, Error> {
     let mut staged = StagedFiles::new();
@@ -177,14 +217,24 @@ fn execute_streamed(
             .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
         // The scenario's and the CSV's SHA-256, made while the estimators run.
         let hashing = scope.spawn(|| Provenance::of(scenario, Some(data), &request.overrides));
+        let (rows, memory, progress): (&dyn Rows, _, _) = match input {
+            Input::Checked { source, memory } => (source, memory, source.progress.clone()),
+            Input::ReadAhead(source) => (source, None, Default::default()),
+        };
         let mut sink = StreamSink::new(
             out_dir,
             &mut staged,
             scenario.scene,
             scenario.state_names(),
             scenario.receivers(),
-            source.rows(),
+            rows.rows(),
         );
+        if let Input::ReadAhead(source) = input {
+            sink = sink.with_row_count(source.row_count());
+        }
+        if !(request.recording || request.plots) {
+            sink = sink.without_display();
+        }
         if let Some(handle) = opening {
             sink = sink.with_recording(Box::new(move || {
                 handle.join().unwrap_or_else(|_| {
@@ -196,11 +246,11 @@ fn execute_streamed(
         }
         let counted = memory.map(|experiment| Counted {
             rows: experiment,
-            counter: source.progress.clone(),
+            counter: progress,
         });
         let rows: &dyn Rows = match &counted {
             Some(counted) => counted,
-            None => source,
+            None => rows,
         };
         let mut output = run_into(
             scenario,
@@ -212,7 +262,7 @@ fn execute_streamed(
             },
             &mut sink,
         )?;
-        let streamed = sink.finish()?;
+        let (streamed, writing) = sink.finish_writing_later()?;
         output.tables = streamed.tables;
         output.display_poses = Some(streamed.poses);
         let provenance = hashing.join().unwrap_or_else(|_| {
@@ -231,6 +281,7 @@ fn execute_streamed(
             started,
             &provenance,
         )?;
+        writing.wait()?;
         Ok((output, summaries, provenance))
     })?;
     staged.commit()?;
@@ -244,7 +295,10 @@ fn execute_streamed(
         ambiguous: output.search.as_ref().is_some_and(|s| s.ambiguous),
         hypotheses: output.search.as_ref().map_or(0, |s| s.hypotheses.len()),
         summary: summaries.filter,
-        ignored_columns: source.ignored.clone(),
+        ignored_columns: match input {
+            Input::Checked { source, .. } => source.ignored.clone(),
+            Input::ReadAhead(source) => source.ignored().to_vec(),
+        },
         repairs: output.repairs,
         missing: output.missing,
         provenance,

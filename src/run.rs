@@ -581,7 +581,12 @@ where
         sd: SVector::from_column_slice(&settings.initial_sd),
         origin: Origin::Initial,
     });
-    let frames = crate::experiment::frame_rows(rows, TRACK_FRAMES);
+    // The rows at which the hypotheses' tracks are drawn (the bank's only). A source still
+    // being read (`search = "off"` reads ahead) knows its length only once its pass is over.
+    let frames = match settings.search {
+        Search::Bank { .. } => crate::experiment::frame_rows(rows, TRACK_FRAMES),
+        Search::Off => Vec::new(),
+    };
 
     let (start, verdict, last_pose) = match settings.search {
         Search::Off => {
@@ -729,7 +734,7 @@ where
         scene: scenario.scene,
         state_names: scenario.state_names(),
         receivers: M,
-        rows,
+        rows: source.rows(),
         tables: Vec::new(),
         search,
         refinement,

@@ -697,3 +697,69 @@ fn a_byte_order_mark_and_crlf_line_ends_are_accepted() {
         String::from_utf8_lossy(&output.stderr)
     );
 }
+
+/// The bundled sphere CSV with row `bad` (1-based data row) replaced by one whose i2 is `inf`.
+fn sphere_csv_bad_at(dir: &Path, bad: usize) -> (PathBuf, usize) {
+    let text = std::fs::read_to_string(repo("fixtures/sphere.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let i2 = header.iter().position(|c| *c == "i2").unwrap();
+    let mut cells: Vec<String> = lines[bad].split(',').map(str::to_string).collect();
+    cells[i2] = "inf".into();
+    lines[bad] = cells.join(",");
+    let path = dir.join("late.csv");
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    (path, i2 + 1)
+}
+
+/// With `search = "off"` the filter reads the CSV as it is parsed (read ahead): a bad cell in
+/// the record's last row is still an input error (exit 2, naming its line and column) after
+/// the filter has taken every row before it, and nothing is written, not even the folder.
+#[test]
+fn a_bad_last_row_read_ahead_is_an_input_error_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let rows = std::fs::read_to_string(repo("fixtures/sphere.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let (csv, column) = sphere_csv_bad_at(dir.path(), rows);
+    let output = run_on(dir.path(), &path, &csv, &["--set", "filter.search=off"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("late.csv:{}:{column}:", rows + 1)),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("out").exists(), "{stderr}");
+}
+
+/// An error in the file wins over a numerical failure the filter met first: the run that
+/// fails at row 1 (an initial σ of 1e200) on a file whose row 900 is malformed exits 2 naming
+/// row 900, as it would have had the file been checked before filtering.
+#[test]
+fn an_input_error_wins_over_an_earlier_numerical_failure() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let (csv, column) = sphere_csv_bad_at(dir.path(), 900);
+    let output = run_on(
+        dir.path(),
+        &path,
+        &csv,
+        &[
+            "--set",
+            "filter.initial_sd.d=1e200",
+            "--set",
+            "filter.search=off",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("late.csv:901:{column}:")),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("numerical failure"), "{stderr}");
+    assert!(!dir.path().join("out").exists(), "{stderr}");
+}

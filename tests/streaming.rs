@@ -1,9 +1,10 @@
 //! Streamed runs (issue 11): `elocate run` reads the CSV in passes and writes each row as it is
 //! made; its outputs must be those of the same rows run in memory. Each case runs the CLI (a
-//! record this short is held in memory once checked), the same run streamed from the file
-//! (`in_memory_rows = 0`), and, as the oracle, the library's in-memory [`run`] (every table
-//! kept) through the in-memory sinks (`estimates_csv`, `run_summary`): byte for byte for the
-//! CSVs, number for number for `summary.json`.
+//! record this short is held in memory once checked, or, for the single filter, read ahead as
+//! it filters), the same run streamed from the file (`in_memory_rows = 0`), and, as the oracle,
+//! the library's in-memory [`run`] (every table kept) through the in-memory sinks
+//! (`estimates_csv`, `run_summary`): byte for byte for the CSVs, number for number for
+//! `summary.json`.
 
 mod common;
 
@@ -202,6 +203,18 @@ fn a_streamed_run_with_the_smoother_equals_the_run_in_memory() {
 #[test]
 fn a_streamed_corner_run_equals_the_run_in_memory() {
     streamed_equals_in_memory("scenarios/corner.toml", "fixtures/corner.csv", &[], false);
+}
+
+/// The single filter's CLI run reads its CSV ahead (parsed on another thread while it filters):
+/// the same bytes as the run checked first and as the run in memory.
+#[test]
+fn a_corner_run_read_ahead_equals_the_run_in_memory() {
+    streamed_equals_in_memory(
+        "scenarios/corner.toml",
+        "fixtures/corner.csv",
+        &["filter.search=off"],
+        false,
+    );
 }
 
 /// A record of `rows` rows turning at a constant rate, as the filter's records.
@@ -421,4 +434,54 @@ fn the_formatting_thread_writes_the_same_bytes_and_reports_a_failed_write() {
         Ok(()) => thread.finish().map(|_| ()).unwrap_err(),
     };
     assert_eq!(error.to_string(), "disk full");
+}
+
+/// A sink that learns the record's length only after some rows (a CSV still being read ahead)
+/// holds those rows and then writes exactly what a sink that knew it from the start writes: the
+/// same bytes, the same display rows and poses, and the same summaries, whose settled second
+/// half depends on the length.
+#[test]
+fn a_sink_told_the_length_late_writes_what_one_told_early_writes() {
+    let (rows, mut records, scene) = long_table();
+    // Truth and NEES so that the summaries' error and consistency figures are exercised.
+    for (k, r) in records.iter_mut().enumerate() {
+        r.truth = Some([0.21, 0.5, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        r.nees = Some(1.0 + (k % 13) as f64);
+    }
+    let early_dir = tempfile::tempdir().unwrap();
+    let mut staged = StagedFiles::new();
+    let mut early = StreamSink::new(early_dir.path(), &mut staged, scene, scene.names, 3, rows);
+    for r in &records {
+        early.record(Estimator::Filter, r).unwrap();
+    }
+    let early = early.finish().unwrap();
+    staged.commit().unwrap();
+
+    let late_dir = tempfile::tempdir().unwrap();
+    let count = std::sync::OnceLock::new();
+    let mut staged = StagedFiles::new();
+    let mut late = StreamSink::new(late_dir.path(), &mut staged, scene, scene.names, 3, 0)
+        .with_row_count(&count);
+    let told_at = rows / 3;
+    for r in &records[..told_at] {
+        late.record(Estimator::Filter, r).unwrap();
+    }
+    assert_eq!(
+        std::fs::read_dir(late_dir.path()).unwrap().count(),
+        0,
+        "nothing is opened before the length is known"
+    );
+    count.set(rows).unwrap();
+    for r in &records[told_at..] {
+        late.record(Estimator::Filter, r).unwrap();
+    }
+    let late = late.finish().unwrap();
+    staged.commit().unwrap();
+
+    let read = |dir: &Path| std::fs::read(dir.join("estimates.csv")).unwrap();
+    assert!(read(early_dir.path()) == read(late_dir.path()));
+    assert_eq!(late.tables[0].records, early.tables[0].records);
+    assert_eq!(late.poses, early.poses);
+    let (a, b) = (&early.summaries[0].1, &late.summaries[0].1);
+    assert_eq!(format!("{a:?}"), format!("{b:?}"));
 }

@@ -9,7 +9,8 @@
 //!
 //! - **Before the renames** (while the run computes or writes): every earlier output is as it
 //!   was. Some `.*.tmp` files may stay in the destination folder; nothing reads them and they
-//!   may be deleted. (A run that fails with an error, rather than a crash, removes its own.)
+//!   may be deleted. (A run that fails with an error, rather than a crash, removes its own,
+//!   and the folders it created for them.)
 //! - **Between two renames**: every file is whole, either the earlier run's or the new one's,
 //!   never a mix within one file, because each file's data is on disk before its rename and a
 //!   rename replaces a file in one step. The run's files may however be partly new and partly
@@ -32,7 +33,8 @@ struct Staged {
     temporary: TempPath,
     /// Where it goes.
     target: PathBuf,
-    /// Whether its data is already on disk (written by [`StagedFiles::write`]).
+    /// Whether its data is on disk before the commit (written by [`StagedFiles::write`], or
+    /// by a writer that fsyncs it itself).
     synced: bool,
 }
 
@@ -43,6 +45,21 @@ pub struct StagedFiles {
     /// Folders to fsync after the renames: the targets' folders and the parents of folders
     /// that staging created.
     folders: Vec<PathBuf>,
+    /// Folders that staging created, removed again (when empty) if nothing is committed.
+    created: Vec<PathBuf>,
+}
+
+impl Drop for StagedFiles {
+    /// A staging given up removes its temporaries, then the folders it created that are left
+    /// empty, deepest first.
+    fn drop(&mut self) {
+        self.staged.clear();
+        self.created
+            .sort_by_key(|f| std::cmp::Reverse(f.components().count()));
+        for folder in &self.created {
+            let _ = std::fs::remove_dir(folder);
+        }
+    }
 }
 
 fn write_error(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
@@ -89,6 +106,7 @@ impl StagedFiles {
             .collect();
         if !created.is_empty() {
             std::fs::create_dir_all(folder).map_err(write_error(folder))?;
+            self.created.extend(created.iter().cloned());
         }
         for f in created.iter().map(|f| folder_of(f)).chain([folder]) {
             if !self.folders.iter().any(|known| known == f) {
@@ -117,6 +135,18 @@ impl StagedFiles {
             target: target.to_path_buf(),
             synced: false,
         });
+        Ok(path)
+    }
+
+    /// [`StagedFiles::temporary_for`] for a writer that fsyncs the file itself before the
+    /// caller commits (as the formatting thread of `estimates.csv` does, beside the rest of the
+    /// run's end): commit does not fsync it again. The caller must wait for that writer, and
+    /// give up the commit if it failed.
+    pub fn temporary_synced_by_writer(&mut self, target: &Path) -> Result<PathBuf, Error> {
+        let path = self.temporary_for(target)?;
+        if let Some(staged) = self.staged.last_mut() {
+            staged.synced = true;
+        }
         Ok(path)
     }
 
@@ -152,6 +182,8 @@ impl StagedFiles {
                 .persist(&target)
                 .map_err(|e| write_error(&target)(e.error))?;
         }
+        // The folders now hold the run's files: they stay whatever happens next.
+        self.created.clear();
         for folder in &self.folders {
             sync_folder(folder).map_err(write_error(folder))?;
         }
@@ -192,6 +224,29 @@ mod tests {
         b.commit().unwrap();
         assert_eq!(std::fs::read(&target).unwrap(), b"b");
         assert!(temporaries(dir.path()).is_empty());
+    }
+
+    #[test]
+    fn a_dropped_staging_removes_the_folders_it_created_and_no_other() {
+        let dir = tempfile::tempdir().unwrap();
+        let kept = dir.path().join("kept");
+        std::fs::create_dir(&kept).unwrap();
+        let mut staged = StagedFiles::new();
+        staged
+            .write(&dir.path().join("new/deeper/summary.json"), b"{}")
+            .unwrap();
+        staged.temporary_for(&kept.join("estimates.csv")).unwrap();
+        assert!(dir.path().join("new/deeper").is_dir());
+        drop(staged);
+        assert!(!dir.path().join("new").exists(), "created, so removed");
+        assert!(kept.is_dir(), "there before, so kept");
+        assert_eq!(std::fs::read_dir(&kept).unwrap().count(), 0);
+        // A committed staging keeps its folders.
+        let mut staged = StagedFiles::new();
+        let target = dir.path().join("new/summary.json");
+        staged.write(&target, b"{}").unwrap();
+        staged.commit().unwrap();
+        assert_eq!(std::fs::read(&target).unwrap(), b"{}");
     }
 
     #[test]

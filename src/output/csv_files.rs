@@ -160,13 +160,17 @@ impl<W: Write> EstimatesWriter<W> {
 }
 
 /// Records a [`FormattingThread`] takes at a time: with two batches queued and one filling, at
-/// most three batches (about 1.3 MB) are in flight whatever the record's length.
-pub const FORMATTED_BATCH: usize = 1024;
+/// most three batches (about 330 kB) are in flight whatever the record's length. Small, so that
+/// the last batch, formatted after the estimator has finished, is short.
+pub const FORMATTED_BATCH: usize = 256;
 
 /// An [`EstimatesWriter`] on a thread of its own: records are handed over in batches of
 /// [`FORMATTED_BATCH`] through a channel of two, so that formatting the numbers (a third of a
 /// single filter's run) overlaps the estimator that makes them. The bytes are those of
 /// [`EstimatesWriter`]; an I/O error surfaces at the next batch or at [`FormattingThread::finish`].
+/// [`FormattingThread::spawn_then`] also has the thread make its output durable (fsync) once the
+/// last row is written, so that this overlaps whatever the caller does after
+/// [`FormattingThread::close`].
 pub struct FormattingThread<W: Write + Send + 'static> {
     batch: Vec<StepRecord>,
     batches: Option<std::sync::mpsc::SyncSender<Vec<StepRecord>>>,
@@ -177,6 +181,15 @@ pub struct FormattingThread<W: Write + Send + 'static> {
 impl<W: Write + Send + 'static> FormattingThread<W> {
     /// Starts the thread, writing `writer`'s rows into its output.
     pub fn spawn(writer: EstimatesWriter<W>) -> std::io::Result<Self> {
+        Self::spawn_then(writer, |_| Ok(()))
+    }
+
+    /// [`FormattingThread::spawn`], the thread calling `then` on the flushed output after the
+    /// last row (to fsync a file, say).
+    pub fn spawn_then(
+        writer: EstimatesWriter<W>,
+        then: fn(&mut W) -> std::io::Result<()>,
+    ) -> std::io::Result<Self> {
         let (batches, incoming) = std::sync::mpsc::sync_channel::<Vec<StepRecord>>(2);
         let (recycle, emptied) = std::sync::mpsc::channel();
         let worker = std::thread::Builder::new()
@@ -191,7 +204,9 @@ impl<W: Write + Send + 'static> FormattingThread<W> {
                     // The sink may be gone already; the buffer is then dropped.
                     let _ = recycle.send(batch);
                 }
-                writer.finish()
+                let mut out = writer.finish()?;
+                then(&mut out)?;
+                Ok(out)
             })?;
         Ok(Self {
             batch: Vec::with_capacity(FORMATTED_BATCH),
@@ -201,7 +216,7 @@ impl<W: Write + Send + 'static> FormattingThread<W> {
         })
     }
 
-    /// Queues the row of `r`.
+    /// Queues the row of `r` (an error after [`FormattingThread::close`]).
     pub fn push(&mut self, r: &StepRecord) -> std::io::Result<()> {
         self.batch.push(*r);
         if self.batch.len() >= FORMATTED_BATCH {
@@ -216,8 +231,12 @@ impl<W: Write + Send + 'static> FormattingThread<W> {
             .try_recv()
             .unwrap_or_else(|_| Vec::with_capacity(FORMATTED_BATCH));
         let full = std::mem::replace(&mut self.batch, next);
-        let sent = self.batches.as_ref().is_some_and(|b| b.send(full).is_ok());
-        if sent {
+        let Some(batches) = self.batches.as_ref() else {
+            return Err(std::io::Error::other(
+                "rows pushed after the table was closed",
+            ));
+        };
+        if batches.send(full).is_ok() {
             Ok(())
         } else {
             // The thread stopped: its error is the one to report.
@@ -234,11 +253,19 @@ impl<W: Write + Send + 'static> FormattingThread<W> {
         }
     }
 
-    /// Writes the last rows, flushes and returns the output.
-    pub fn finish(mut self) -> std::io::Result<W> {
+    /// Hands over the last rows and lets the thread finish (flush, then `then`) without
+    /// waiting for it; an error surfaces at [`FormattingThread::finish`].
+    pub fn close(&mut self) -> std::io::Result<()> {
         if !self.batch.is_empty() {
             self.hand_over()?;
         }
+        self.batches = None;
+        Ok(())
+    }
+
+    /// Writes the last rows, flushes, waits for the thread and returns the output.
+    pub fn finish(mut self) -> std::io::Result<W> {
+        self.close()?;
         self.join()
     }
 }

@@ -18,6 +18,7 @@ use rerun::RecordingStream;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 /// Most rows of a table the recording and the figures show: a longer record is shown at every
 /// ⌈rows / DISPLAY_ROWS⌉-th row (and its last), its CSV keeping every row.
@@ -68,12 +69,20 @@ pub struct StreamSink<'a> {
     scene: &'static Scene,
     names: &'static [&'static str],
     receivers: usize,
-    rows: usize,
+    /// The record's length, once known.
+    rows: Option<usize>,
+    /// Where the length of a record still being read appears.
+    row_count: Option<&'a OnceLock<usize>>,
+    /// Records made before the length was known, in order.
+    pending: Vec<(Estimator, StepRecord)>,
+    /// Whether to keep the display copy (for the recording and the figures).
+    display: bool,
     stride: usize,
     lanes: Vec<Lane>,
     hypotheses: TableSink,
     pose: Pose,
-    previous: Option<StepRecord>,
+    /// The previous row's t, V and ω.
+    previous: Option<(f64, f64, f64)>,
     poses: Vec<Pose>,
     recording: Recording<'a>,
     series: FilterSeries,
@@ -94,6 +103,23 @@ pub struct Streamed {
     pub recording: Option<RecordingStream>,
 }
 
+/// The full-rate CSVs of a finished sink, still being written and fsynced on their threads.
+pub struct Writing {
+    tables: Vec<(PathBuf, FormattingThread<BufWriter<File>>)>,
+}
+
+impl Writing {
+    /// Waits until every CSV is written and on disk; the first failure is the error.
+    pub fn wait(self) -> Result<(), Error> {
+        for (path, writer) in self.tables {
+            writer
+                .finish()
+                .map_err(|e| Error::Output(format!("{}: cannot write: {e}", path.display())))?;
+        }
+        Ok(())
+    }
+}
+
 impl<'a> StreamSink<'a> {
     /// A sink writing into `out_dir` through `staged` for a record of `rows` rows.
     pub fn new(
@@ -110,7 +136,10 @@ impl<'a> StreamSink<'a> {
             scene,
             names,
             receivers,
-            rows,
+            rows: Some(rows),
+            row_count: None,
+            pending: Vec::new(),
+            display: true,
             stride: rows.div_ceil(DISPLAY_ROWS).max(1),
             lanes: Vec::new(),
             hypotheses: TableSink::default(),
@@ -130,7 +159,34 @@ impl<'a> StreamSink<'a> {
     /// chunk is ready.
     pub fn with_recording(mut self, open: OpenRecording<'a>) -> Self {
         self.recording = Recording::Opening(open);
+        self.display = true;
         self
+    }
+
+    /// For a record whose length is not known yet (one still being read, as by a
+    /// [`crate::experiment::ReadAhead`]): records are held, in order, until `row_count` is set,
+    /// since the display stride and each summary's settled half depend on it.
+    pub fn with_row_count(mut self, row_count: &'a OnceLock<usize>) -> Self {
+        self.rows = None;
+        self.row_count = Some(row_count);
+        self
+    }
+
+    /// Keeps no display copy (unless a recording needs one): for a run without figures or a
+    /// recording, whose summaries come from the full-rate tables as they stream.
+    pub fn without_display(mut self) -> Self {
+        self.display = !matches!(self.recording, Recording::None);
+        self
+    }
+
+    /// Learns the record's length and hands on the records held until then.
+    fn know_rows(&mut self, rows: usize) -> Result<(), Error> {
+        self.rows = Some(rows);
+        self.stride = rows.div_ceil(DISPLAY_ROWS).max(1);
+        for (estimator, record) in std::mem::take(&mut self.pending) {
+            self.record_dense(estimator, &record, rows)?;
+        }
+        Ok(())
     }
 
     /// Sends the filter's displayed rows not yet sent.
@@ -145,7 +201,7 @@ impl<'a> StreamSink<'a> {
         Ok(())
     }
 
-    fn lane(&mut self, estimator: Estimator) -> Result<&mut Lane, Error> {
+    fn lane(&mut self, estimator: Estimator, rows: usize) -> Result<&mut Lane, Error> {
         if let Some(i) = self.lanes.iter().position(|l| l.estimator == estimator) {
             return Ok(&mut self.lanes[i]);
         }
@@ -153,34 +209,57 @@ impl<'a> StreamSink<'a> {
             .file()
             .ok_or_else(|| Error::Output(format!("{} has no file", estimator.label())))?;
         let target = self.out_dir.join(file);
-        let temporary = self.staged.temporary_for(&target)?;
+        let temporary = self.staged.temporary_synced_by_writer(&target)?;
         let out = File::create(&temporary)
             .map_err(|e| Error::Output(format!("{}: cannot write: {e}", target.display())))?;
-        let writer = FormattingThread::spawn(EstimatesWriter::new(
-            BufWriter::with_capacity(1 << 16, out),
-            self.scene,
-            self.names,
-            self.receivers,
-        ))
+        let writer = FormattingThread::spawn_then(
+            EstimatesWriter::new(
+                BufWriter::with_capacity(1 << 16, out),
+                self.scene,
+                self.names,
+                self.receivers,
+            ),
+            |out| out.get_ref().sync_all(),
+        )
         .map_err(|e| Error::Output(format!("{}: cannot start writing: {e}", target.display())))?;
         self.lanes.push(Lane {
             estimator,
             path: target,
             writer,
-            builder: SummaryBuilder::for_table(
-                self.scene,
-                self.names.len(),
-                self.receivers,
-                self.rows,
-            ),
-            display: Vec::with_capacity(self.rows.min(DISPLAY_ROWS) + 1),
+            builder: SummaryBuilder::for_table(self.scene, self.names.len(), self.receivers, rows),
+            display: Vec::with_capacity(if self.display {
+                rows.min(DISPLAY_ROWS) + 1
+            } else {
+                0
+            }),
             rows: 0,
         });
         Ok(self.lanes.last_mut().expect("just pushed"))
     }
 
-    /// Flushes the CSVs, sends the last of the filter's series, and returns what was kept.
-    pub fn finish(mut self) -> Result<Streamed, Error> {
+    /// Flushes the CSVs (and fsyncs them), sends the last of the filter's series, and returns
+    /// what was kept.
+    pub fn finish(self) -> Result<Streamed, Error> {
+        let (streamed, writing) = self.finish_writing_later()?;
+        writing.wait()?;
+        Ok(streamed)
+    }
+
+    /// [`StreamSink::finish`] without waiting for the CSVs' threads, which go on writing the last
+    /// rows and fsyncing the files while the caller makes the run's other outputs; the caller
+    /// must [`Writing::wait`] before committing.
+    pub fn finish_writing_later(mut self) -> Result<(Streamed, Writing), Error> {
+        if self.rows.is_none() {
+            match self.row_count.and_then(|count| count.get().copied()) {
+                Some(rows) => self.know_rows(rows)?,
+                None if self.pending.is_empty() => {}
+                None => {
+                    return Err(Error::Output(
+                        "the record's length was never known: its rows were not written".into(),
+                    ));
+                }
+            }
+        }
         self.send_series()?;
         let recording = match self.recording {
             Recording::Open(stream) => Some(stream),
@@ -188,11 +267,13 @@ impl<'a> StreamSink<'a> {
         };
         let mut tables = Vec::new();
         let mut summaries = Vec::new();
-        for lane in self.lanes {
+        let mut writing = Writing { tables: Vec::new() };
+        for mut lane in self.lanes {
             let path = lane.path;
             lane.writer
-                .finish()
+                .close()
                 .map_err(|e| Error::Output(format!("{}: cannot write: {e}", path.display())))?;
+            writing.tables.push((path, lane.writer));
             tables.push(EstimateTable {
                 estimator: lane.estimator,
                 records: lane.display,
@@ -200,41 +281,40 @@ impl<'a> StreamSink<'a> {
             summaries.push((lane.estimator, lane.builder));
         }
         tables.extend(self.hypotheses.tables);
-        Ok(Streamed {
+        let streamed = Streamed {
             tables,
             poses: self.poses,
             summaries,
             recording,
-        })
+        };
+        Ok((streamed, writing))
     }
 }
 
-impl RecordSink for StreamSink<'_> {
-    fn record(&mut self, estimator: Estimator, record: &StepRecord) -> Result<(), Error> {
-        if !estimator.dense() {
-            return self.hypotheses.record(estimator, record);
-        }
-        let (stride, rows) = (self.stride, self.rows);
-        if estimator == Estimator::Filter {
+impl StreamSink<'_> {
+    /// A record of a full-rate table of a record of `rows` rows.
+    fn record_dense(
+        &mut self,
+        estimator: Estimator,
+        record: &StepRecord,
+        rows: usize,
+    ) -> Result<(), Error> {
+        let stride = self.stride;
+        if estimator == Estimator::Filter && self.display {
             // The sensor's pose, dead-reckoned over every row (as `dead_reckoned_poses`).
-            if let Some(previous) = self.previous {
-                self.pose = unicycle_step(
-                    &self.pose,
-                    previous.v,
-                    previous.omega,
-                    record.t - previous.t,
-                );
+            if let Some((t, v, omega)) = self.previous {
+                self.pose = unicycle_step(&self.pose, v, omega, record.t - t);
             }
-            self.previous = Some(*record);
+            self.previous = Some((record.t, record.v, record.omega));
         }
-        let pose = self.pose;
-        let lane = self.lane(estimator)?;
+        let (pose, display) = (self.pose, self.display);
+        let lane = self.lane(estimator, rows)?;
         let k = lane.rows;
         lane.writer
             .push(record)
             .map_err(|e| Error::Output(format!("{}: cannot write: {e}", lane.path.display())))?;
         lane.builder.push(record);
-        let shown = k % stride == 0 || k + 1 == rows;
+        let shown = display && (k % stride == 0 || k + 1 == rows);
         if shown {
             lane.display.push(*record);
         }
@@ -249,6 +329,28 @@ impl RecordSink for StreamSink<'_> {
             }
         }
         Ok(())
+    }
+}
+
+impl RecordSink for StreamSink<'_> {
+    fn record(&mut self, estimator: Estimator, record: &StepRecord) -> Result<(), Error> {
+        if !estimator.dense() {
+            return self.hypotheses.record(estimator, record);
+        }
+        let rows = match self.rows {
+            Some(rows) => rows,
+            None => match self.row_count.and_then(|count| count.get().copied()) {
+                Some(rows) => {
+                    self.know_rows(rows)?;
+                    rows
+                }
+                None => {
+                    self.pending.push((estimator, *record));
+                    return Ok(());
+                }
+            },
+        };
+        self.record_dense(estimator, record, rows)
     }
 }
 
