@@ -798,7 +798,12 @@ fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         let before = r.ukf.projections;
         let result: Result<_, FilterError> = filter_row(&mut r.ukf, system, row, next, process_sd);
         match result {
-            Ok((innovation, posterior, p, _)) => {
+            Ok(crate::world::RowStep {
+                innovation,
+                x: posterior,
+                p,
+                ..
+            }) => {
                 if r.keep {
                     let mut predicted = [0.0; MAX_RECEIVERS];
                     predicted[..M].copy_from_slice(innovation.predicted.as_slice());

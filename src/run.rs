@@ -366,10 +366,13 @@ fn padded<const N: usize>(x: &SVector<f64, N>) -> [f64; MAX_STATES] {
 }
 
 /// (x − truth)ᵀ P⁻¹ (x − truth), angles wrapped; `None` without truth or for a singular P.
+/// `factor` is P's lower Cholesky factor when the filter has it already: the same solves as
+/// `p.cholesky()?.solve(e)` on the same factor, so the same number.
 fn nees<const N: usize, const M: usize, S: System<N, M>>(
     system: &S,
     x: &SVector<f64, N>,
     p: &SMatrix<f64, N, N>,
+    factor: Option<&SMatrix<f64, N, N>>,
     truth: Option<&[f64]>,
 ) -> Option<f64> {
     let truth = truth?;
@@ -377,19 +380,43 @@ fn nees<const N: usize, const M: usize, S: System<N, M>>(
         let d = x[i] - truth[i];
         if system.is_angle(i) { wrap_angle(d) } else { d }
     });
-    let value = e.dot(&p.cholesky()?.solve(&e));
+    let solved = match factor {
+        Some(l) => {
+            let mut y = e;
+            l.solve_lower_triangular_unchecked_mut(&mut y);
+            l.ad_solve_lower_triangular_unchecked_mut(&mut y);
+            y
+        }
+        None => p.cholesky()?.solve(&e),
+    };
+    let value = e.dot(&solved);
     value.is_finite().then_some(value)
 }
 
-/// A row's record from an estimate (x, P) and what the row measured.
+/// An estimate (x, P) and, when the filter has it, P's lower Cholesky factor.
+#[derive(Clone, Copy)]
+struct Estimate<'a, const N: usize> {
+    x: &'a SVector<f64, N>,
+    p: &'a SMatrix<f64, N, N>,
+    factor: Option<&'a SMatrix<f64, N, N>>,
+}
+
+impl<'a, const N: usize> Estimate<'a, N> {
+    /// (x, P) without a factor.
+    fn of(x: &'a SVector<f64, N>, p: &'a SMatrix<f64, N, N>) -> Self {
+        Self { x, p, factor: None }
+    }
+}
+
+/// A row's record from an estimate and what the row measured.
 fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     row: &Row,
-    x: &SVector<f64, N>,
-    p: &SMatrix<f64, N, N>,
+    estimate: Estimate<'_, N>,
     predicted: &SVector<f64, M>,
     nis: Option<f64>,
 ) -> StepRecord {
+    let (x, p) = (estimate.x, estimate.p);
     // The row's currents as measured, a missing cell as NaN (sinks skip it; none is written).
     let measured = row.present::<M>().map(|_| {
         let mut m = [0.0; MAX_RECEIVERS];
@@ -407,7 +434,7 @@ fn record_of<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         predicted: [0.0; MAX_RECEIVERS],
         measured,
         nis,
-        nees: nees(system, x, p, truth),
+        nees: nees(system, x, p, estimate.factor, truth),
         truth: truth.map(|t| {
             let mut s = [0.0; MAX_STATES];
             s[..N].copy_from_slice(t);
@@ -487,13 +514,19 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     };
     pass_with_next(source, &mut |k, row, next| {
         let before = ukf.projections;
-        let (innovation, x, p, prediction) = filter_row(&mut ukf, system, row, next, process_sd)
-            .map_err(|e| Error::Numerical {
+        let step =
+            filter_row(&mut ukf, system, row, next, process_sd).map_err(|e| Error::Numerical {
                 row: k + 1,
                 time: row.t,
                 message: e.to_string(),
             })?;
-        let mut record = record_of(system, row, &x, &p, &innovation.predicted, innovation.nis);
+        let (innovation, x, p, prediction) = (step.innovation, step.x, step.p, step.prediction);
+        let estimate = Estimate {
+            x: &x,
+            p: &p,
+            factor: step.factor.as_ref(),
+        };
+        let mut record = record_of(system, row, estimate, &innovation.predicted, innovation.nis);
         record.projections = (ukf.projections - before) as u32;
         sink.record(Estimator::Filter, &record)?;
         pass.last_p = p;
@@ -534,7 +567,13 @@ fn kept_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     for (k, kept) in best.rows.iter().enumerate() {
         let row = experiment.row(k);
         let predicted = SVector::<f64, M>::from_column_slice(&kept.predicted[..M]);
-        let mut record = record_of(system, &row, &kept.x, &kept.p, &predicted, kept.nis);
+        let mut record = record_of(
+            system,
+            &row,
+            Estimate::of(&kept.x, &kept.p),
+            &predicted,
+            kept.nis,
+        );
         record.projections = kept.projections;
         sink.record(Estimator::Filter, &record)?;
         if frames.get(pass.frame_rows.len()) == Some(&k) {
@@ -688,7 +727,7 @@ where
             let (h, nis) = residual(system, &row, &inv_sd, &step.x, pass.predicted[k].as_slice());
             sink.record(
                 Estimator::Smoother,
-                &record_of(system, &row, &step.x, &step.p, &h, nis),
+                &record_of(system, &row, Estimate::of(&step.x, &step.p), &h, nis),
             )?;
         }
     }
@@ -817,7 +856,7 @@ fn refine_world<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         let (h, nis) = residual(system, &row, &record.inv_sd, &x, filtered.as_slice());
         sink.record(
             Estimator::Refinement,
-            &record_of(system, &row, &x, &p, &h, nis),
+            &record_of(system, &row, Estimate::of(&x, &p), &h, nis),
         )
         .map_err(RefineFailure::Sink)?;
     }
@@ -890,7 +929,7 @@ fn hypothesis_tables<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         }
         for ((_, row), x) in frames.iter().zip(frame_rows).zip(&h.track) {
             let zero = SVector::<f64, M>::zeros();
-            let mut r = record_of(system, row, x, &SMatrix::zeros(), &zero, None);
+            let mut r = record_of(system, row, Estimate::of(x, &SMatrix::zeros()), &zero, None);
             r.nees = None;
             sink.record(Estimator::Hypothesis(i + 1), &r)?;
         }
@@ -906,4 +945,46 @@ pub fn state_error(scene: &Scene, index: usize, estimate: f64, truth: f64) -> f6
 /// Distance between the estimated and the true object centres (m) ([`Scene::position_error`]).
 pub fn position_error(scene: &Scene, state: &[f64], truth: &[f64]) -> f64 {
     scene.position_error(state, truth)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Electrode, MeasurementModel, ObjectConductivity, Probe};
+    use crate::scene::CornerSystem;
+
+    /// The NEES from the filter's own factor of P is the NEES from a fresh factorisation, to
+    /// the bit, for P of mixed scales (var a ≈ 1e-8 m² beside var θ ≈ 1e-2 rad²).
+    #[test]
+    fn nees_from_the_filters_factor_is_the_fresh_one_to_the_bit() {
+        let electrodes = [
+            (-0.100, 0.0100),
+            (-0.030, 0.0084),
+            (0.040, 0.0091),
+            (0.100, 0.0089),
+        ]
+        .map(|(x, r)| Electrode::new(x, 0.0, r));
+        let probe = Probe::<3>::from_slice(&electrodes).unwrap();
+        let system = CornerSystem::new(MeasurementModel::new(
+            probe,
+            0.04,
+            5.0,
+            ObjectConductivity::Perfect,
+            1,
+        ));
+        let scales: [f64; 6] = [1e-2, 1e-2, 1e-2, 1e-4, 1e-2, 1e-8];
+        for seed in 0..20 {
+            let a = SMatrix::<f64, 6, 6>::from_fn(|i, j| {
+                ((seed * 31 + i * 7 + j * 13) as f64 * 0.37).sin() * (scales[i] * scales[j]).sqrt()
+            });
+            let p = a * a.transpose()
+                + SMatrix::from_diagonal(&(SVector::<f64, 6>::from(scales) * 0.1));
+            let x = SVector::<f64, 6>::from_fn(|i, _| 0.1 * (i as f64 + 1.0) + 0.01 * seed as f64);
+            let truth: Vec<f64> = (0..6).map(|i| x[i] + 0.3 * scales[i].sqrt()).collect();
+            let l = p.cholesky().unwrap().l();
+            let fresh = nees(&system, &x, &p, None, Some(&truth)).unwrap();
+            let cached = nees(&system, &x, &p, Some(&l), Some(&truth)).unwrap();
+            assert_eq!(fresh.to_bits(), cached.to_bits(), "seed {seed}");
+        }
+    }
 }

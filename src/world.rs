@@ -148,26 +148,30 @@ impl PathSummary {
     }
 }
 
+/// What one row of the filter made.
+pub(crate) struct RowStep<const N: usize, const M: usize> {
+    /// The update's measurement prediction.
+    pub innovation: Innovation<M>,
+    /// The posterior x_k.
+    pub x: SVector<f64, N>,
+    /// Its covariance P_k.
+    pub p: SMatrix<f64, N, N>,
+    /// The lower Cholesky factor of P_k, as the filter made it to check P_k.
+    pub factor: Option<SMatrix<f64, N, N>>,
+    /// The prediction to the next row (none for the last row).
+    pub prediction: Option<Prediction<N>>,
+}
+
 /// One row of the filter (SPEC §4): update with the row's currents (or predict the measurement
 /// of a missing row), keep the posterior, then predict to the next row, at `next_t`, with the
-/// row's controls. Returns the innovation, the posterior x_k and P_k, and the prediction (none
-/// for the last row).
-#[allow(clippy::type_complexity)]
+/// row's controls.
 pub(crate) fn filter_row<const N: usize, const M: usize, S>(
     ukf: &mut Ukf<N, M>,
     system: &S,
     row: &Row,
     next_t: Option<f64>,
     process_sd: &SVector<f64, N>,
-) -> Result<
-    (
-        Innovation<M>,
-        SVector<f64, N>,
-        SMatrix<f64, N, N>,
-        Option<Prediction<N>>,
-    ),
-    FilterError,
->
+) -> Result<RowStep<N, M>, FilterError>
 where
     S: System<N, M, Control = Control>,
 {
@@ -175,7 +179,7 @@ where
         Some((z, mask)) => ukf.update_present(system, &z, &mask)?,
         None => ukf.predict_measurement(system)?,
     };
-    let (x, p) = (ukf.x, ukf.p);
+    let (x, p, factor) = (ukf.x, ukf.p, ukf.cached_factor());
     let prediction = match next_t {
         Some(next) => {
             let control = Control {
@@ -186,5 +190,11 @@ where
         }
         None => None,
     };
-    Ok((innovation, x, p, prediction))
+    Ok(RowStep {
+        innovation,
+        x,
+        p,
+        factor,
+        prediction,
+    })
 }

@@ -175,6 +175,15 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         Ok(l)
     }
 
+    /// The lower Cholesky factor of the current P, if this filter has made it already (after an
+    /// update, that of the posterior): the same matrix as `p.cholesky().l()`, for free.
+    pub fn cached_factor(&self) -> Option<SMatrix<f64, N, N>> {
+        self.factored
+            .as_ref()
+            .filter(|(p, _)| same_bits(p, &self.p))
+            .map(|(_, l)| *l)
+    }
+
     fn factor_afresh(&mut self, which: &'static str) -> Result<SMatrix<f64, N, N>, FilterError> {
         if !all_finite(&self.p) {
             return Err(FilterError::CovarianceNotFinite(which));
