@@ -1,6 +1,7 @@
-//! Criterion benchmarks (`cargo bench`): one evaluation of h (sphere and corner); one UKF step (update + predict) of the sphere scene at
-//! L = 1 and L = 8 and of the corner scene at L = 8; a full run of a 25,001-row corner record
-//! (25 s at 1 kHz) with and without the recording; sweep throughput at 1 and 2 jobs; the bank
+//! Criterion benchmarks (`cargo bench`): one evaluation of h (sphere and corner); one UKF step
+//! (update + predict) of the sphere scene at L = 1 and L = 8 and of the corner scene at L = 1
+//! and L = 8; a full run of a 25,001-row corner record (25 s at 1 kHz) with the bank, without
+//! and with the recording, and with the single filter; sweep throughput at 1 and 2 jobs; the bank
 //! of hypotheses against the single filter on each bundled scenario; a 1,000-run sweep of the
 //! corner fixture (runs/s); and the static-world refinement of the corner fixture.
 
@@ -129,18 +130,23 @@ fn full_runs(c: &mut Criterion) {
     let mut group = c.benchmark_group("corner_run_25001_rows");
     group.sample_size(10);
     group.throughput(Throughput::Elements(25_001));
-    for recording in [false, true] {
+    // The bank without and with the recording, and the single filter (its CSV read ahead).
+    for (name, recording, search) in [
+        ("without_recording", false, None),
+        ("with_recording", true, None),
+        (
+            "search_off_without_recording",
+            false,
+            Some("filter.search=off"),
+        ),
+    ] {
         let request = RunRequest {
             scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/corner.toml"),
             data: Some(csv.clone()),
             out: Some(dir.path().join("out")),
             recording,
+            overrides: search.into_iter().map(str::to_string).collect(),
             ..RunRequest::default()
-        };
-        let name = if recording {
-            "with_recording"
-        } else {
-            "without_recording"
         };
         group.bench_function(name, |b| b.iter(|| execute_run(&request).expect("run")));
     }

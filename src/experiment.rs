@@ -2,8 +2,9 @@
 //! truth columns `true_<state>`, and any other column ignored (and reported to the caller, which
 //! names them once on stderr). An empty or NaN current is a missing cell: the filter updates with
 //! the receivers that are present, and a row with none only predicts. One row parser serves an
-//! [`Experiment`] in memory and a [`CsvSource`] that reads the file again at every pass; both
-//! are [`Rows`], the record the estimators read.
+//! [`Experiment`] in memory, a [`CsvSource`] that reads the file again at every pass, and a
+//! [`ReadAhead`] that parses it on another thread while the single filter takes its rows; all
+//! three are [`Rows`], the record the estimators read.
 
 use crate::error::{Error, InputError, Location};
 use crate::model::MAX_RECEIVERS;

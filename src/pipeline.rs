@@ -1,8 +1,9 @@
 //! A whole `elocate run` for one scenario: load and validate the scenario, check the CSV, run
-//! the estimators over it (held in memory when short, read again at each pass when long), and
-//! write `estimates.csv` (row by row), `summary.json`, `recording.rrd` (and figures) to the
-//! output folder, all renamed into place only once every part has succeeded; and the progress
-//! bar of a long run on a terminal.
+//! the estimators over it (held in memory when short, read again at each pass when long, or,
+//! for the single filter, read ahead on another thread as it filters), and write
+//! `estimates.csv` (row by row), `summary.json`, `recording.rrd` (and figures) to the output
+//! folder, all renamed into place only once every part has succeeded; and the progress bar of a
+//! long run on a terminal.
 
 use crate::error::{Error, InputError, Location};
 use crate::experiment::{Counts, CsvSource, Experiment, ReadAhead, Row, Rows, read_experiment};
