@@ -26,6 +26,12 @@ pub const MAX_RECEIVERS: usize = kernel::MAX_ELECTRODES - 1;
 /// ```
 pub fn wrap_angle(angle: f64) -> f64 {
     use std::f64::consts::PI;
+    // Well inside (−π, π] the formula's ceiling is −0: the result is `angle + 0.0` exactly (a
+    // −0 becomes +0), without the division and the call to ceil. Most angles the filter wraps
+    // (sigma-point deviations, bearings) are there.
+    if angle.abs() <= 3.0 {
+        return angle + 0.0;
+    }
     let wrapped = angle - 2.0 * PI * ((angle - PI) / (2.0 * PI)).ceil();
     if wrapped <= -PI {
         wrapped + 2.0 * PI
@@ -38,6 +44,25 @@ pub fn wrap_angle(angle: f64) -> f64 {
 mod tests {
     use super::wrap_angle;
     use std::f64::consts::PI;
+
+    /// The shortcut for |a| ≤ 3 is the formula's own result, to the bit (signed zeros included).
+    #[test]
+    fn the_shortcut_inside_the_range_is_the_formula_to_the_bit() {
+        let formula = |a: f64| {
+            let wrapped = a - 2.0 * PI * ((a - PI) / (2.0 * PI)).ceil();
+            if wrapped <= -PI {
+                wrapped + 2.0 * PI
+            } else {
+                wrapped
+            }
+        };
+        let mut angles = vec![0.0, -0.0, 3.0, -3.0, 1e-300, -1e-300, f64::MIN_POSITIVE];
+        angles.extend((0..20_000).map(|k| -3.0 + 6.0 * k as f64 / 19_999.0));
+        angles.extend((0..2000).map(|k| (k as f64 * 0.7).sin() * 3.0));
+        for a in angles {
+            assert_eq!(wrap_angle(a).to_bits(), formula(a).to_bits(), "{a:e}");
+        }
+    }
 
     #[test]
     fn wrap_angle_maps_into_half_open_interval() {
