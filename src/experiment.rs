@@ -353,11 +353,12 @@ fn as_input_error(path: &Path, error: Error) -> InputError {
 }
 
 /// A record read from the start, as many times as an estimator needs: an [`Experiment`] in
-/// memory, or a [`CsvSource`] that parses its file again at every pass and holds no rows.
+/// memory, or a [`CsvSource`] that parses its file again at every pass and holds no rows; or
+/// once, a [`ReadAhead`] parsed on another thread during its one pass.
 pub trait Rows: Sync {
     /// The CSV it comes from.
     fn path(&self) -> &Path;
-    /// Number of rows.
+    /// Number of rows (for a [`ReadAhead`], 0 until its reader has read the whole file).
     fn rows(&self) -> usize;
     /// Number of receivers m.
     fn receivers(&self) -> usize;
@@ -708,6 +709,24 @@ impl CsvSource {
         Ok(Self::open_keeping(path, receivers, states, progress, 0)?.0)
     }
 
+    /// The source of `path` before its first read: no rows counted yet.
+    fn unread(
+        path: &Path,
+        receivers: usize,
+        states: &'static [&'static str],
+        progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    ) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            receivers,
+            states: states.to_vec(),
+            rows: 0,
+            counts: Counts::default(),
+            ignored: Vec::new(),
+            progress,
+        }
+    }
+
     /// [`CsvSource::open_counted`] that also keeps the rows it checked, as an experiment in
     /// memory, when the record has at most `keep` rows (a short record is then parsed once
     /// instead of once per pass; a long one streams).
@@ -718,15 +737,7 @@ impl CsvSource {
         progress: std::sync::Arc<std::sync::atomic::AtomicU64>,
         keep: usize,
     ) -> Result<(Self, Option<Experiment>), InputError> {
-        let mut source = Self {
-            path: path.to_path_buf(),
-            receivers,
-            states: states.to_vec(),
-            rows: 0,
-            counts: Counts::default(),
-            ignored: Vec::new(),
-            progress,
-        };
+        let mut source = Self::unread(path, receivers, states, progress);
         let mut counts = Counts::default();
         let mut kept: Option<Experiment> =
             (keep > 0).then(|| Experiment::empty(path, receivers, false, Vec::new()));
@@ -876,15 +887,7 @@ impl ReadAhead {
         let (sender, incoming) = std::sync::mpsc::channel();
         let end = std::sync::Arc::new(ReadEnd::default());
         let learnt = end.clone();
-        let source = CsvSource {
-            path: path.to_path_buf(),
-            receivers,
-            states: states.to_vec(),
-            rows: 0,
-            counts: Counts::default(),
-            ignored: Vec::new(),
-            progress: progress.clone(),
-        };
+        let source = CsvSource::unread(path, receivers, states, progress.clone());
         let reader = std::thread::Builder::new()
             .name("csv-reader".into())
             .spawn(move || {
@@ -903,16 +906,18 @@ impl ReadAhead {
                     }
                     Ok(())
                 });
-                let read =
-                    read.map_err(|e| as_input_error(&source.path, e))
-                        .map(|(rows, layout)| {
-                            counts.has_truth = layout.with_truth;
-                            total.store(2 * rows as u64, std::sync::atomic::Ordering::Relaxed);
-                            let _ = learnt.counts.set(counts);
-                            let _ = learnt.ignored.set(layout.ignored);
-                            // Last: a reader of the count finds the rest set.
-                            let _ = learnt.rows.set(rows);
-                        });
+                let read = match read {
+                    Ok((rows, layout)) => {
+                        counts.has_truth = layout.with_truth;
+                        total.store(2 * rows as u64, std::sync::atomic::Ordering::Relaxed);
+                        let _ = learnt.counts.set(counts);
+                        let _ = learnt.ignored.set(layout.ignored);
+                        // Last: a reader of the count finds the rest set.
+                        let _ = learnt.rows.set(rows);
+                        Ok(())
+                    }
+                    Err(e) => Err(as_input_error(&source.path, e)),
+                };
                 if !batch.is_empty() {
                     let _ = sender.send(ReadMessage::Rows(batch));
                 }
@@ -937,6 +942,34 @@ impl ReadAhead {
     /// Columns that were ignored, once the whole file has been read.
     pub fn ignored(&self) -> &[String] {
         self.end.ignored.get().map_or(&[], Vec::as_slice)
+    }
+
+    /// Reads the rest of the file, if the pass has not, and returns its error, if it has one: for
+    /// a run that failed before or outside its pass (an output that could not be staged), whose
+    /// CSV's error must still be the one reported.
+    pub fn finish(&self) -> Result<(), Error> {
+        let incoming = self.incoming.lock().ok().and_then(|mut i| i.take());
+        for message in incoming.into_iter().flatten() {
+            if let ReadMessage::End(end) = message {
+                return end.map_err(Error::from);
+            }
+        }
+        Ok(())
+    }
+
+    /// An estimate of the number of rows of the CSV `path`, from its length and the lines in its
+    /// first 64 KiB (exact for a file that short); `None` if it cannot be read.
+    pub fn estimated_rows(path: &Path) -> Option<u64> {
+        use std::io::Read as _;
+        let file = std::fs::File::open(path).ok()?;
+        let length = file.metadata().ok()?.len();
+        let mut head = Vec::with_capacity(1 << 16);
+        file.take(1 << 16).read_to_end(&mut head).ok()?;
+        let lines = head.iter().filter(|b| **b == b'\n').count() as u64;
+        if head.len() as u64 >= length {
+            return Some(lines);
+        }
+        Some(length * lines.max(1) / head.len().max(1) as u64)
     }
 }
 

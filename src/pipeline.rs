@@ -108,9 +108,10 @@ pub fn load_experiment(scenario: &Scenario, data: Option<&Path>) -> Result<Exper
 pub const IN_MEMORY_ROWS: usize = 250_000;
 
 /// Runs one scenario end to end, streaming: the CSV is checked in one pass and read again by
-/// each estimator's pass (the bank's, the filter's), each output row is written as it is made,
-/// and only a thinned display copy is kept for the recording and the figures, so that memory
-/// stays bounded whatever the record's length. With `--smooth` or `--refine` the record is held
+/// each estimator's pass (the bank's, the filter's), or, for the single filter of a record of
+/// up to [`READ_AHEAD_ROWS`] rows, read ahead as it filters; each output row is written as it
+/// is made, and at most a thinned display copy is kept for the recording and the figures, so
+/// that memory stays bounded whatever the record's length. With `--smooth` or `--refine` the record is held
 /// in memory (the backward pass and the fit need every row) but the outputs still stream. The
 /// recording file is opened and the inputs hashed on other threads while the estimators run.
 pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
@@ -122,11 +123,12 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         .unwrap_or_else(|| default_out_dir(&scenario.path));
     let data = data_path(&scenario, request.data.as_deref())?;
     let progress = Progress::start(request.progress, &scenario.path);
-    // The single filter reads a file of up to READ_AHEAD_BYTES as it is parsed.
+    // The single filter reads a file of up to READ_AHEAD_ROWS rows as it is parsed.
+    let most = READ_AHEAD_ROWS.min(request.in_memory_rows.unwrap_or(IN_MEMORY_ROWS)) as u64;
     let read_ahead = scenario.filter.search == Search::Off
         && !(request.smooth || request.refine)
-        && request.in_memory_rows != Some(0)
-        && std::fs::metadata(&data).is_ok_and(|m| m.is_file() && m.len() <= READ_AHEAD_BYTES);
+        && std::fs::metadata(&data).is_ok_and(|m| m.is_file())
+        && ReadAhead::estimated_rows(&data).is_some_and(|rows| rows <= most);
     let result = (|| {
         if read_ahead {
             let source = ReadAhead::start(
@@ -136,7 +138,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
                 progress.counter(),
                 progress.total.clone(),
             )?;
-            return execute_streamed(
+            let run = execute_streamed(
                 request,
                 &scenario,
                 &out_dir,
@@ -144,6 +146,12 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
                 Input::ReadAhead(&source),
                 started,
             );
+            // A failure before or beside the pass (an output that could not be staged) gives
+            // way to an error in the CSV, as if the CSV had been checked first.
+            return match run {
+                Err(e) if !matches!(e, Error::Input(_)) => Err(source.finish().err().unwrap_or(e)),
+                run => run,
+            };
         }
         let (source, kept) = CsvSource::open_keeping(
             &data,
@@ -181,10 +189,12 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     result
 }
 
-/// Files of up to this many bytes (some 130,000 corner rows) are read by a single filter as they
-/// are parsed ([`ReadAhead`]), the rows parsed ahead of the filter being held until it takes
-/// them; larger ones are checked in a pass of their own first.
-pub const READ_AHEAD_BYTES: u64 = 16 << 20;
+/// Records of up to this many rows (estimated from the file's first 64 KiB; at most
+/// `in_memory_rows` too) are read by a single filter as they are parsed ([`ReadAhead`]). The
+/// rows parsed ahead of the filter (160 bytes each) and the records it makes before the reader
+/// has reached the end (about a quarter of them, 424 bytes each) are held: some 27 MB at most.
+/// Longer ones are checked in a pass of their own first.
+pub const READ_AHEAD_ROWS: usize = 100_000;
 
 /// The record of a run as the estimators read it.
 #[derive(Clone, Copy)]

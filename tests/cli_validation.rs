@@ -763,3 +763,55 @@ fn an_input_error_wins_over_an_earlier_numerical_failure() {
     assert!(!stderr.contains("numerical failure"), "{stderr}");
     assert!(!dir.path().join("out").exists(), "{stderr}");
 }
+
+/// With the recording on, the run stages `recording.rrd` (creating its folders) before any row
+/// is read; a bad row read ahead later still leaves no file and no folder, however deep.
+#[test]
+fn a_bad_row_read_ahead_removes_the_folders_the_run_created() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let (csv, column) = sphere_csv_bad_at(dir.path(), 900);
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--data")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("out/deep/run"))
+        .args(["--set", "filter.search=off"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("late.csv:901:{column}:")),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("out").exists(), "{stderr}");
+}
+
+/// An output that cannot be staged (its folder would sit under a file) gives way to an error in
+/// the CSV read ahead: exit 2 naming the bad row, as when the CSV is checked first.
+#[test]
+fn an_input_error_wins_over_an_output_that_cannot_be_staged() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let (csv, column) = sphere_csv_bad_at(dir.path(), 900);
+    std::fs::write(dir.path().join("a-file"), "").unwrap();
+    let output = elocate()
+        .arg("run")
+        .arg(&path)
+        .arg("--data")
+        .arg(&csv)
+        .arg("--out")
+        .arg(dir.path().join("a-file/out"))
+        .args(["--set", "filter.search=off"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("late.csv:901:{column}:")),
+        "{stderr}"
+    );
+}

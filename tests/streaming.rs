@@ -485,3 +485,52 @@ fn a_sink_told_the_length_late_writes_what_one_told_early_writes() {
     let (a, b) = (&early.summaries[0].1, &late.summaries[0].1);
     assert_eq!(format!("{a:?}"), format!("{b:?}"));
 }
+
+/// A sink that learns the length only when it finishes (every record held until then), and one
+/// that keeps no display copy, write the same bytes as a sink told the length at the start;
+/// the one without a display copy keeps no rows and no poses.
+#[test]
+fn a_sink_told_the_length_at_its_end_or_keeping_no_display_writes_the_same_bytes() {
+    let (rows, records, scene) = long_table();
+    let write = |late: bool, display: bool| {
+        let dir = tempfile::tempdir().unwrap();
+        let count = std::sync::OnceLock::new();
+        let mut staged = StagedFiles::new();
+        let mut sink = StreamSink::new(
+            dir.path(),
+            &mut staged,
+            scene,
+            scene.names,
+            3,
+            if late { 0 } else { rows },
+        );
+        if late {
+            sink = sink.with_row_count(&count);
+        }
+        if !display {
+            sink = sink.without_display();
+        }
+        for r in &records {
+            sink.record(Estimator::Filter, r).unwrap();
+        }
+        if late {
+            count.set(rows).unwrap();
+        }
+        let streamed = sink.finish().unwrap();
+        staged.commit().unwrap();
+        let bytes = std::fs::read(dir.path().join("estimates.csv")).unwrap();
+        (
+            bytes,
+            streamed.tables[0].records.len(),
+            streamed.poses.len(),
+        )
+    };
+    let (early, shown, poses) = write(false, true);
+    assert!(shown > 0 && poses == shown);
+    let (late, late_shown, _) = write(true, true);
+    assert!(late == early);
+    assert_eq!(late_shown, shown);
+    let (bare, bare_shown, bare_poses) = write(false, false);
+    assert!(bare == early);
+    assert_eq!((bare_shown, bare_poses), (0, 0));
+}

@@ -198,3 +198,40 @@ fn a_variance_negative_by_rounding_is_repaired_at_its_own_scale() {
     assert!((ukf.p[(0, 0)] / 1e-2 - 1.0).abs() < 1e-9);
     assert!((ukf.p[(2, 2)] / 1e-8 - 1.0).abs() < 1e-9);
 }
+
+/// After an update (and after a repaired one), the factor the filter keeps is that of its P,
+/// to the bit: what the NEES of each row is solved with.
+#[test]
+fn the_cached_factor_after_an_update_is_that_of_p_to_the_bit() {
+    let q = Vector3::new(0.05, 0.1, 0.02);
+    let cases = [
+        Matrix3::from_diagonal(&Vector3::new(0.5, 0.2, 1.0)),
+        // Indefinite by 1e-9: the update's posterior is repaired.
+        Matrix3::new(1.0, 1.0 + 1e-9, 0.0, 1.0 + 1e-9, 1.0, 0.0, 0.0, 0.0, 1.0),
+    ];
+    for p0 in cases {
+        let mut ukf = Ukf::<3, 2>::new(
+            Vector3::new(0.3, -0.1, 2.0),
+            p0,
+            SigmaWeights::new(3, 1.0, 2.0, 0.0),
+            Matrix2::from_diagonal(&Vector2::new(0.01, 0.04)),
+        );
+        for k in 0..20 {
+            let t = k as f64 * 0.1;
+            ukf.update(&Linear, &Vector2::new(t.sin(), 0.3 * t.cos() + 1.0))
+                .unwrap();
+            let cached = ukf
+                .cached_factor()
+                .expect("the update factors its posterior");
+            let fresh = ukf.p.cholesky().unwrap().l();
+            assert!(
+                cached
+                    .iter()
+                    .zip(fresh.iter())
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "row {k}"
+            );
+            ukf.predict(&Linear, &(0.2 * t).cos(), 0.1, &q).unwrap();
+        }
+    }
+}

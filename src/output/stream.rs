@@ -1,7 +1,9 @@
 //! The sink of a streamed run: every record goes, as the estimators make it, to its CSV
 //! (`estimates.csv`, `smoothed.csv`, `refined.csv`, written row by row into staged files) and
 //! to its summary; a thinned display copy (at most [`DISPLAY_ROWS`] rows per table, with the
-//! sensor's exact pose at each) is all that is kept, for the recording and the figures. With a
+//! sensor's exact pose at each) is all that is kept, for the recording and the figures, and
+//! not even that for a run with neither. Records made before the record's length is known (a
+//! CSV still being read) are held until it is. With a
 //! recording, the filter's time series go to it as they are made, [`RECORDING_CHUNK`] displayed
 //! rows at a time; the scene and the other tables follow at the end.
 
@@ -103,7 +105,9 @@ pub struct Streamed {
     pub recording: Option<RecordingStream>,
 }
 
-/// The full-rate CSVs of a finished sink, still being written and fsynced on their threads.
+/// The full-rate CSVs of a finished sink, still being written and fsynced on their threads;
+/// their staged files count as synced, so the caller must [`Writing::wait`] before committing.
+#[must_use = "wait for the CSVs before committing them"]
 pub struct Writing {
     tables: Vec<(PathBuf, FormattingThread<BufWriter<File>>)>,
 }
@@ -248,6 +252,7 @@ impl<'a> StreamSink<'a> {
     /// [`StreamSink::finish`] without waiting for the CSVs' threads, which go on writing the last
     /// rows and fsyncing the files while the caller makes the run's other outputs; the caller
     /// must [`Writing::wait`] before committing.
+    #[must_use = "wait for the CSVs before committing them"]
     pub fn finish_writing_later(mut self) -> Result<(Streamed, Writing), Error> {
         if self.rows.is_none() {
             match self.row_count.and_then(|count| count.get().copied()) {
