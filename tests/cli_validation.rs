@@ -55,14 +55,21 @@ fn run(dir: &Path, scenario: &Path, extra: &[&str]) -> (i32, String) {
 
 /// Runs `elocate run` on the scenario with `csv`, into `dir/out`, without a recording.
 fn run_on(dir: &Path, scenario: &Path, csv: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["--no-recording"];
+    args.extend_from_slice(extra);
+    run_recorded(scenario, csv, &dir.join("out"), &args)
+}
+
+/// Runs `elocate run` on the scenario with `csv`, into `out`, with the recording unless `extra`
+/// turns it off.
+fn run_recorded(scenario: &Path, csv: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     elocate()
         .arg("run")
         .arg(scenario)
         .arg("--data")
         .arg(csv)
         .arg("--out")
-        .arg(dir.join("out"))
-        .arg("--no-recording")
+        .arg(out)
         .args(extra)
         .output()
         .unwrap()
@@ -597,15 +604,7 @@ fn a_failed_run_leaves_earlier_outputs_untouched() {
         format!("{HEADER}{ROW0}0.01,0.04,0,0.0074,inf,0.0060\n"),
     )
     .unwrap();
-    let output = elocate()
-        .arg("run")
-        .arg(&path)
-        .arg("--data")
-        .arg(&csv)
-        .arg("--out")
-        .arg(dir.path().join("out"))
-        .output()
-        .unwrap();
+    let output = run_recorded(&path, &csv, &dir.path().join("out"), &[]);
     assert_eq!(output.status.code(), Some(2));
     assert_eq!(
         std::fs::read(dir.path().join("out/estimates.csv")).unwrap(),
@@ -764,29 +763,27 @@ fn an_input_error_wins_over_an_earlier_numerical_failure() {
     assert!(!dir.path().join("out").exists(), "{stderr}");
 }
 
-/// With the recording on, the run stages `recording.rrd` (creating its folders) before any row
-/// is read; a bad row read ahead later still leaves no file and no folder, however deep.
-#[test]
-fn a_bad_row_read_ahead_removes_the_folders_the_run_created() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = scenario(dir.path(), &[]);
-    let (csv, column) = sphere_csv_bad_at(dir.path(), 900);
-    let output = elocate()
-        .arg("run")
-        .arg(&path)
-        .arg("--data")
-        .arg(&csv)
-        .arg("--out")
-        .arg(dir.path().join("out/deep/run"))
-        .args(["--set", "filter.search=off"])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
+/// Runs the single filter, with the recording, on the sphere CSV whose row 900 is bad, into
+/// `out` (below `dir`); asserts exit 2 naming that row's bad cell, and returns stderr.
+fn bad_row_900_read_ahead_into(dir: &Path, out: &str) -> String {
+    let path = scenario(dir, &[]);
+    let (csv, column) = sphere_csv_bad_at(dir, 900);
+    let output = run_recorded(&path, &csv, &dir.join(out), &["--set", "filter.search=off"]);
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains(&format!("late.csv:901:{column}:")),
         "{stderr}"
     );
+    stderr
+}
+
+/// With the recording on, the run stages `recording.rrd` (creating its folders) before any row
+/// is read; a bad row read ahead later still leaves no file and no folder, however deep.
+#[test]
+fn a_bad_row_read_ahead_removes_the_folders_the_run_created() {
+    let dir = tempfile::tempdir().unwrap();
+    let stderr = bad_row_900_read_ahead_into(dir.path(), "out/deep/run");
     assert!(!dir.path().join("out").exists(), "{stderr}");
 }
 
@@ -795,23 +792,6 @@ fn a_bad_row_read_ahead_removes_the_folders_the_run_created() {
 #[test]
 fn an_input_error_wins_over_an_output_that_cannot_be_staged() {
     let dir = tempfile::tempdir().unwrap();
-    let path = scenario(dir.path(), &[]);
-    let (csv, column) = sphere_csv_bad_at(dir.path(), 900);
     std::fs::write(dir.path().join("a-file"), "").unwrap();
-    let output = elocate()
-        .arg("run")
-        .arg(&path)
-        .arg("--data")
-        .arg(&csv)
-        .arg("--out")
-        .arg(dir.path().join("a-file/out"))
-        .args(["--set", "filter.search=off"])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains(&format!("late.csv:901:{column}:")),
-        "{stderr}"
-    );
+    bad_row_900_read_ahead_into(dir.path(), "a-file/out");
 }
