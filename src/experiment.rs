@@ -958,11 +958,13 @@ impl ReadAhead {
     }
 
     /// An estimate of the number of rows of the CSV `path`, from its length and the lines in its
-    /// first 64 KiB (exact for a file that short); `None` if it cannot be read.
+    /// first 64 KiB (exact for a file that short); `None` if it is not a regular file (a pipe
+    /// cannot be read twice) or cannot be read.
     pub fn estimated_rows(path: &Path) -> Option<u64> {
         use std::io::Read as _;
+        let metadata = std::fs::metadata(path).ok().filter(|m| m.is_file())?;
+        let length = metadata.len();
         let file = std::fs::File::open(path).ok()?;
-        let length = file.metadata().ok()?.len();
         let mut head = Vec::with_capacity(1 << 16);
         file.take(1 << 16).read_to_end(&mut head).ok()?;
         let lines = head.iter().filter(|b| **b == b'\n').count() as u64;

@@ -111,9 +111,10 @@ pub const IN_MEMORY_ROWS: usize = 250_000;
 /// each estimator's pass (the bank's, the filter's), or, for the single filter of a record of
 /// up to [`READ_AHEAD_ROWS`] rows, read ahead as it filters; each output row is written as it
 /// is made, and at most a thinned display copy is kept for the recording and the figures, so
-/// that memory stays bounded whatever the record's length. With `--smooth` or `--refine` the record is held
-/// in memory (the backward pass and the fit need every row) but the outputs still stream. The
-/// recording file is opened and the inputs hashed on other threads while the estimators run.
+/// that memory stays bounded whatever the record's length. With `--smooth` or `--refine` the
+/// record is held in memory (the backward pass and the fit need every row) but the outputs
+/// still stream. The recording file is opened and the inputs hashed on other threads while the
+/// estimators run.
 pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let started = Instant::now();
     let scenario = Scenario::load(&request.scenario, &request.overrides)?;
@@ -127,7 +128,6 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let most = READ_AHEAD_ROWS.min(request.in_memory_rows.unwrap_or(IN_MEMORY_ROWS)) as u64;
     let read_ahead = scenario.filter.search == Search::Off
         && !(request.smooth || request.refine)
-        && std::fs::metadata(&data).is_ok_and(|m| m.is_file())
         && ReadAhead::estimated_rows(&data).is_some_and(|rows| rows <= most);
     let result = (|| {
         if read_ahead {
