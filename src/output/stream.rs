@@ -183,14 +183,21 @@ impl<'a> StreamSink<'a> {
         self
     }
 
-    /// Learns the record's length and hands on the records held until then.
-    fn know_rows(&mut self, rows: usize) -> Result<(), Error> {
+    /// The record's length, if known by now. When it has just become known, the records held
+    /// until then are handed on first.
+    fn known_rows(&mut self) -> Result<Option<usize>, Error> {
+        if self.rows.is_some() {
+            return Ok(self.rows);
+        }
+        let Some(rows) = self.row_count.and_then(|count| count.get().copied()) else {
+            return Ok(None);
+        };
         self.rows = Some(rows);
         self.stride = rows.div_ceil(DISPLAY_ROWS).max(1);
         for (estimator, record) in std::mem::take(&mut self.pending) {
             self.record_dense(estimator, &record, rows)?;
         }
-        Ok(())
+        Ok(Some(rows))
     }
 
     /// Sends the filter's displayed rows not yet sent.
@@ -254,16 +261,10 @@ impl<'a> StreamSink<'a> {
     /// must [`Writing::wait`] before committing.
     #[must_use = "wait for the CSVs before committing them"]
     pub fn finish_writing_later(mut self) -> Result<(Streamed, Writing), Error> {
-        if self.rows.is_none() {
-            match self.row_count.and_then(|count| count.get().copied()) {
-                Some(rows) => self.know_rows(rows)?,
-                None if self.pending.is_empty() => {}
-                None => {
-                    return Err(Error::Output(
-                        "the record's length was never known: its rows were not written".into(),
-                    ));
-                }
-            }
+        if self.known_rows()?.is_none() && !self.pending.is_empty() {
+            return Err(Error::Output(
+                "the record's length was never known: its rows were not written".into(),
+            ));
         }
         self.send_series()?;
         let recording = match self.recording {
@@ -342,20 +343,13 @@ impl RecordSink for StreamSink<'_> {
         if !estimator.dense() {
             return self.hypotheses.record(estimator, record);
         }
-        let rows = match self.rows {
-            Some(rows) => rows,
-            None => match self.row_count.and_then(|count| count.get().copied()) {
-                Some(rows) => {
-                    self.know_rows(rows)?;
-                    rows
-                }
-                None => {
-                    self.pending.push((estimator, *record));
-                    return Ok(());
-                }
-            },
-        };
-        self.record_dense(estimator, record, rows)
+        match self.known_rows()? {
+            Some(rows) => self.record_dense(estimator, record, rows),
+            None => {
+                self.pending.push((estimator, *record));
+                Ok(())
+            }
+        }
     }
 }
 
