@@ -223,3 +223,50 @@ fn shared_wall_terms_change_no_bit() {
     check::<6>(&CORNER);
     check::<7>(&CORNER_CHI);
 }
+
+/// The shared trigonometry of the process model gives the same numbers, to the bit, as
+/// propagating every sigma point on its own, for each scene (with and without χ): the points
+/// along the later columns keep the centre's θc and θ, those along the earlier ones do not. The
+/// control turns and the sphere is near, so that every term of the Euler step counts.
+#[test]
+fn shared_sines_in_the_process_model_change_no_bit() {
+    use elocate::filter::System;
+    use elocate::scene::Control;
+    use nalgebra::SMatrix;
+    fn check<const N: usize, S: System<N, 3, Control = Control>>(system: &S, scene: &Scene) {
+        let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
+        let offsets = SMatrix::<f64, N, N>::from_fn(|r, c| {
+            if r >= c {
+                1e-3 * (1 + r + c) as f64
+            } else {
+                0.0
+            }
+        });
+        let (plus, minus) = (
+            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] + offsets[(r, c)]),
+            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] - offsets[(r, c)]),
+        );
+        let u = Control {
+            v: 0.04,
+            omega: -0.3,
+        };
+        let dt = 0.01;
+        let (x0, xp, xm) = system.propagate_sigma(&center, &plus, &minus, &u, dt);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let alone = system.propagate(&center, &u, dt);
+        assert_eq!(bits(x0.as_slice()), bits(alone.as_slice()));
+        assert_ne!(x0, center, "the step moves the state");
+        for i in 0..N {
+            let p = system.propagate(&plus.column(i).into_owned(), &u, dt);
+            let m = system.propagate(&minus.column(i).into_owned(), &u, dt);
+            assert_eq!(bits(xp.column(i).as_slice()), bits(p.as_slice()), "+{i}");
+            assert_eq!(bits(xm.column(i).as_slice()), bits(m.as_slice()), "−{i}");
+        }
+    }
+    let corner = CornerSystem::new(model());
+    check::<6, _>(&corner, &CORNER);
+    check::<7, _>(&corner, &CORNER_CHI);
+    let sphere = SphereSystem::new(model());
+    check::<3, _>(&sphere, &SPHERE);
+    check::<4, _>(&sphere, &SPHERE_CHI);
+}

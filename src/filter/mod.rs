@@ -21,6 +21,21 @@ pub trait System<const N: usize, const M: usize> {
     /// Process model f over Δt.
     fn propagate(&self, x: &SVector<f64, N>, u: &Self::Control, dt: f64) -> SVector<f64, N>;
 
+    /// f at a set of sigma points: the centre and the columns of `plus` and `minus`. The same
+    /// numbers as [`System::propagate`] at each point (the default); a system may share work
+    /// between points that differ only in some states.
+    #[allow(clippy::type_complexity)]
+    fn propagate_sigma(
+        &self,
+        center: &SVector<f64, N>,
+        plus: &SMatrix<f64, N, N>,
+        minus: &SMatrix<f64, N, N>,
+        u: &Self::Control,
+        dt: f64,
+    ) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
+        propagate_each(center, plus, minus, |x| self.propagate(x, u, dt))
+    }
+
     /// Measurement model h; `None` where it cannot be evaluated.
     fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>>;
 
@@ -47,6 +62,24 @@ pub trait System<const N: usize, const M: usize> {
     fn is_angle(&self, _i: usize) -> bool {
         false
     }
+}
+
+/// `propagate` at the centre and at every column of `plus` and `minus`.
+#[allow(clippy::type_complexity)]
+pub fn propagate_each<const N: usize>(
+    center: &SVector<f64, N>,
+    plus: &SMatrix<f64, N, N>,
+    minus: &SMatrix<f64, N, N>,
+    propagate: impl Fn(&SVector<f64, N>) -> SVector<f64, N>,
+) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
+    let x0 = propagate(center);
+    let mut xp = SMatrix::<f64, N, N>::zeros();
+    let mut xm = SMatrix::<f64, N, N>::zeros();
+    for i in 0..N {
+        xp.set_column(i, &propagate(&plus.column(i).into_owned()));
+        xm.set_column(i, &propagate(&minus.column(i).into_owned()));
+    }
+    (x0, xp, xm)
 }
 
 /// `observe` at the centre and at every column of `plus` and `minus`; `None` if it fails at one.

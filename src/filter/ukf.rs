@@ -426,14 +426,8 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
     ) -> Result<Prediction<N>, FilterError> {
         let l = self.factor("posterior")?;
         let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
-        let propagate = |x: &SVector<f64, N>| system.propagate(x, control, dt);
-        let x0 = propagate(&sigma.center);
-        let mut xp = SMatrix::<f64, N, N>::zeros();
-        let mut xm = SMatrix::<f64, N, N>::zeros();
-        for i in 0..N {
-            xp.set_column(i, &propagate(&sigma.plus.column(i).into_owned()));
-            xm.set_column(i, &propagate(&sigma.minus.column(i).into_owned()));
-        }
+        let (x0, xp, xm) =
+            system.propagate_sigma(&sigma.center, &sigma.plus, &sigma.minus, control, dt);
         let w = self.weights;
         let angle = |i| system.is_angle(i);
         let x_pred = mean_about_center(&w, &x0, &xp, &xm, angle);

@@ -58,7 +58,19 @@ pub fn sphere_euler_step(
     dt: f64,
     min_distance: f64,
 ) -> (f64, f64) {
-    let (sin, cos) = theta.sin_cos();
+    sphere_euler_step_with(d, theta, theta.sin_cos(), v, omega, dt, min_distance)
+}
+
+/// [`sphere_euler_step`] with (sin θ, cos θ) already made (shared by states with the same θ).
+pub fn sphere_euler_step_with(
+    d: f64,
+    theta: f64,
+    (sin, cos): (f64, f64),
+    v: f64,
+    omega: f64,
+    dt: f64,
+    min_distance: f64,
+) -> (f64, f64) {
     (
         d - v * cos * dt,
         theta + (v * sin / d.max(min_distance) - omega) * dt,
@@ -75,6 +87,18 @@ pub fn corner_euler_step(
     omega: f64,
     dt: f64,
 ) -> (f64, f64, f64) {
-    let (sin, cos) = theta_c.sin_cos();
+    corner_euler_step_with(dx, dy, theta_c, theta_c.sin_cos(), v, omega, dt)
+}
+
+/// [`corner_euler_step`] with (sin θc, cos θc) already made (shared by states with the same θc).
+pub fn corner_euler_step_with(
+    dx: f64,
+    dy: f64,
+    theta_c: f64,
+    (sin, cos): (f64, f64),
+    v: f64,
+    omega: f64,
+    dt: f64,
+) -> (f64, f64, f64) {
     (dx - v * cos * dt, dy - v * sin * dt, theta_c + omega * dt)
 }

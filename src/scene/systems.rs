@@ -7,8 +7,8 @@
 
 use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
-use crate::filter::{System, observe_each};
-use crate::model::motion::{corner_euler_step, sphere_euler_step};
+use crate::filter::{System, observe_each, propagate_each};
+use crate::model::motion::{corner_euler_step_with, sphere_euler_step_with};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
 use crate::world::{Background, StaticWorld, polar_at};
 use nalgebra::{Rotation2, SMatrix, SVector, Vector2};
@@ -66,6 +66,56 @@ fn same_walls(a: &Corner, b: &Corner) -> bool {
         && a.theta_c.to_bits() == b.theta_c.to_bits()
 }
 
+/// (sin, cos) of `angle`, taken from `shared` (an angle and its sine and cosine) when `angle` is
+/// that angle to the bit: sigma points along the columns of a lower Cholesky factor keep the
+/// centre's earlier states exactly, so they share its trigonometry.
+fn sin_cos_sharing(angle: f64, shared: (f64, (f64, f64))) -> (f64, f64) {
+    if angle.to_bits() == shared.0.to_bits() {
+        shared.1
+    } else {
+        angle.sin_cos()
+    }
+}
+
+/// An angle with its sine and cosine, for [`sin_cos_sharing`].
+fn with_sin_cos(angle: f64) -> (f64, (f64, f64)) {
+    (angle, angle.sin_cos())
+}
+
+/// The Euler step of the sphere at offset `o` of a state, sin and cos of θ given.
+fn sphere_step<const N: usize>(
+    x: &SVector<f64, N>,
+    o: usize,
+    u: &Control,
+    dt: f64,
+    bearing: (f64, f64),
+) -> SVector<f64, N> {
+    let (d, theta) =
+        sphere_euler_step_with(x[o], x[o + 1], bearing, u.v, u.omega, dt, MIN_DISTANCE);
+    let mut next = *x;
+    next[o] = d;
+    next[o + 1] = theta;
+    next
+}
+
+/// The Euler step of a corner state, sin and cos of θc and of θ given.
+fn corner_step<const N: usize>(
+    x: &SVector<f64, N>,
+    u: &Control,
+    dt: f64,
+    heading: (f64, f64),
+    bearing: (f64, f64),
+) -> SVector<f64, N> {
+    let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
+    let (dx, dy, theta_c) =
+        corner_euler_step_with(x[w], x[w + 1], x[w + 2], heading, u.v, u.omega, dt);
+    let mut next = sphere_step(x, o, u, dt, bearing);
+    next[w] = dx;
+    next[w + 1] = dy;
+    next[w + 2] = theta_c;
+    next
+}
+
 /// Keeps the contrast state (index `contrast`, if the scene has one) inside [`CONTRAST_RANGE`].
 fn project_contrast<const N: usize>(x: &mut SVector<f64, N>, contrast: Option<usize>) -> bool {
     let Some(base) = contrast else {
@@ -114,11 +164,23 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
 
     fn propagate(&self, x: &SVector<f64, N>, u: &Control, dt: f64) -> SVector<f64, N> {
         let o = SPHERE_OBJECT;
-        let (d, theta) = sphere_euler_step(x[o], x[o + 1], u.v, u.omega, dt, MIN_DISTANCE);
-        let mut next = *x;
-        next[o] = d;
-        next[o + 1] = theta;
-        next
+        sphere_step(x, o, u, dt, x[o + 1].sin_cos())
+    }
+
+    /// The sigma points along the radius's column (and the contrast's) keep the centre's θ.
+    fn propagate_sigma(
+        &self,
+        center: &SVector<f64, N>,
+        plus: &SMatrix<f64, N, N>,
+        minus: &SMatrix<f64, N, N>,
+        u: &Control,
+        dt: f64,
+    ) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
+        let o = SPHERE_OBJECT;
+        let bearing = with_sin_cos(center[o + 1]);
+        propagate_each(center, plus, minus, |x| {
+            sphere_step(x, o, u, dt, sin_cos_sharing(x[o + 1], bearing))
+        })
     }
 
     fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>> {
@@ -169,15 +231,26 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
 
     fn propagate(&self, x: &SVector<f64, N>, u: &Control, dt: f64) -> SVector<f64, N> {
         let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
-        let (dx, dy, theta_c) = corner_euler_step(x[w], x[w + 1], x[w + 2], u.v, u.omega, dt);
-        let (d, theta) = sphere_euler_step(x[o], x[o + 1], u.v, u.omega, dt, MIN_DISTANCE);
-        let mut next = *x;
-        next[w] = dx;
-        next[w + 1] = dy;
-        next[w + 2] = theta_c;
-        next[o] = d;
-        next[o + 1] = theta;
-        next
+        corner_step(x, u, dt, x[w + 2].sin_cos(), x[o + 1].sin_cos())
+    }
+
+    /// The sigma points along the object's columns keep the centre's θc, and those along the
+    /// radius's column (and the contrast's) its θ too.
+    fn propagate_sigma(
+        &self,
+        center: &SVector<f64, N>,
+        plus: &SMatrix<f64, N, N>,
+        minus: &SMatrix<f64, N, N>,
+        u: &Control,
+        dt: f64,
+    ) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
+        let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
+        let heading = with_sin_cos(center[w + 2]);
+        let bearing = with_sin_cos(center[o + 1]);
+        propagate_each(center, plus, minus, |x| {
+            let heading = sin_cos_sharing(x[w + 2], heading);
+            corner_step(x, u, dt, heading, sin_cos_sharing(x[o + 1], bearing))
+        })
     }
 
     fn observe(&self, x: &SVector<f64, N>) -> Option<SVector<f64, M>> {
