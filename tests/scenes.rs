@@ -172,28 +172,34 @@ fn the_metrics_wrap_angles_only() {
     assert!((error - 0.4 * 0.3_f64.sin()).abs() < 1e-15);
 }
 
+/// Sigma points about `center` along a lower-triangular spread, as the Cholesky factor gives:
+/// column i moves the states from i on.
+fn sigma_points<const N: usize>(
+    center: &SVector<f64, N>,
+) -> (nalgebra::SMatrix<f64, N, N>, nalgebra::SMatrix<f64, N, N>) {
+    let offsets = nalgebra::SMatrix::<f64, N, N>::from_fn(|r, c| {
+        if r >= c {
+            1e-3 * (1 + r + c) as f64
+        } else {
+            0.0
+        }
+    });
+    (
+        nalgebra::SMatrix::<f64, N, N>::from_fn(|r, c| center[r] + offsets[(r, c)]),
+        nalgebra::SMatrix::<f64, N, N>::from_fn(|r, c| center[r] - offsets[(r, c)]),
+    )
+}
+
 /// The shared wall term gives the same numbers, to the bit, as evaluating every point on its own:
 /// sigma points along the object's columns (walls kept) and along the walls' (walls moved), and
 /// a state beside a background made at another object (the grid's and the fit's use).
 #[test]
 fn shared_wall_terms_change_no_bit() {
     use elocate::filter::System;
-    use nalgebra::SMatrix;
     fn check<const N: usize>(scene: &Scene) {
         let system = CornerSystem::new(model());
         let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
-        // A lower-triangular spread, as the Cholesky factor gives: column i moves states ≥ i.
-        let offsets = SMatrix::<f64, N, N>::from_fn(|r, c| {
-            if r >= c {
-                1e-3 * (1 + r + c) as f64
-            } else {
-                0.0
-            }
-        });
-        let (plus, minus) = (
-            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] + offsets[(r, c)]),
-            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] - offsets[(r, c)]),
-        );
+        let (plus, minus) = sigma_points(&center);
         let (z0, zp, zm) = system.observe_sigma(&center, &plus, &minus).expect("h");
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         let alone = System::<N, 3>::observe(&system, &center).expect("h");
@@ -232,20 +238,9 @@ fn shared_wall_terms_change_no_bit() {
 fn shared_sines_in_the_process_model_change_no_bit() {
     use elocate::filter::System;
     use elocate::scene::Control;
-    use nalgebra::SMatrix;
     fn check<const N: usize, S: System<N, 3, Control = Control>>(system: &S, scene: &Scene) {
         let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
-        let offsets = SMatrix::<f64, N, N>::from_fn(|r, c| {
-            if r >= c {
-                1e-3 * (1 + r + c) as f64
-            } else {
-                0.0
-            }
-        });
-        let (plus, minus) = (
-            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] + offsets[(r, c)]),
-            SMatrix::<f64, N, N>::from_fn(|r, c| center[r] - offsets[(r, c)]),
-        );
+        let (plus, minus) = sigma_points(&center);
         let u = Control {
             v: 0.04,
             omega: -0.3,
