@@ -47,22 +47,11 @@ pub fn unicycle_step(pose: &Pose, v: f64, omega: f64, dt: f64) -> Pose {
     }
 }
 
-/// Euler step of the sphere state (SPEC §3, CCW bearing):
+/// Euler step of the sphere state (SPEC §3, CCW bearing), with (sin θ, cos θ) given so that
+/// states of the same θ can share them:
 /// d⁺ = d − V cos θ Δt; θ⁺ = θ + (V sin θ / max(d, d_min) − ω) Δt; a⁺ = a. The guard `min_distance`
 /// (d_min) keeps the bearing rate finite for a d at or below zero.
 pub fn sphere_euler_step(
-    d: f64,
-    theta: f64,
-    v: f64,
-    omega: f64,
-    dt: f64,
-    min_distance: f64,
-) -> (f64, f64) {
-    sphere_euler_step_with(d, theta, theta.sin_cos(), v, omega, dt, min_distance)
-}
-
-/// [`sphere_euler_step`] with (sin θ, cos θ) already made (shared by states with the same θ).
-pub fn sphere_euler_step_with(
     d: f64,
     theta: f64,
     (sin, cos): (f64, f64),
@@ -77,21 +66,9 @@ pub fn sphere_euler_step_with(
     )
 }
 
-/// Euler step of the wall state (SPEC §3): dx⁺ = dx − V cos θc Δt; dy⁺ = dy − V sin θc Δt;
-/// θc⁺ = θc + ω Δt.
+/// Euler step of the wall state (SPEC §3), with (sin θc, cos θc) given so that states of the
+/// same θc can share them: dx⁺ = dx − V cos θc Δt; dy⁺ = dy − V sin θc Δt; θc⁺ = θc + ω Δt.
 pub fn corner_euler_step(
-    dx: f64,
-    dy: f64,
-    theta_c: f64,
-    v: f64,
-    omega: f64,
-    dt: f64,
-) -> (f64, f64, f64) {
-    corner_euler_step_with(dx, dy, theta_c, theta_c.sin_cos(), v, omega, dt)
-}
-
-/// [`corner_euler_step`] with (sin θc, cos θc) already made (shared by states with the same θc).
-pub fn corner_euler_step_with(
     dx: f64,
     dy: f64,
     theta_c: f64,

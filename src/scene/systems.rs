@@ -8,7 +8,7 @@
 use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::{System, observe_each, propagate_each};
-use crate::model::motion::{corner_euler_step_with, sphere_euler_step_with};
+use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
 use crate::world::{Background, StaticWorld, polar_at};
 use nalgebra::{Rotation2, SMatrix, SVector, Vector2};
@@ -66,20 +66,31 @@ fn same_walls(a: &Corner, b: &Corner) -> bool {
         && a.theta_c.to_bits() == b.theta_c.to_bits()
 }
 
-/// (sin, cos) of `angle`, taken from `shared` (an angle and its sine and cosine) when `angle` is
-/// that angle to the bit: sigma points along the columns of a lower Cholesky factor keep the
-/// centre's earlier states exactly, so they share its trigonometry.
-fn sin_cos_sharing(angle: f64, shared: (f64, (f64, f64))) -> (f64, f64) {
-    if angle.to_bits() == shared.0.to_bits() {
-        shared.1
-    } else {
-        angle.sin_cos()
-    }
+/// An angle's sine and cosine, reused for any angle equal to it to the bit: sigma points along
+/// the columns of a lower Cholesky factor keep the centre's earlier states exactly, so they
+/// share its trigonometry.
+#[derive(Debug, Clone, Copy)]
+struct SharedSinCos {
+    angle: f64,
+    sin_cos: (f64, f64),
 }
 
-/// An angle with its sine and cosine, for [`sin_cos_sharing`].
-fn with_sin_cos(angle: f64) -> (f64, (f64, f64)) {
-    (angle, angle.sin_cos())
+impl SharedSinCos {
+    fn new(angle: f64) -> Self {
+        Self {
+            angle,
+            sin_cos: angle.sin_cos(),
+        }
+    }
+
+    /// (sin, cos) of `angle`: the shared ones if it is the same angle to the bit.
+    fn of(&self, angle: f64) -> (f64, f64) {
+        if angle.to_bits() == self.angle.to_bits() {
+            self.sin_cos
+        } else {
+            angle.sin_cos()
+        }
+    }
 }
 
 /// The Euler step of the sphere at offset `o` of a state, sin and cos of θ given.
@@ -90,8 +101,7 @@ fn sphere_step<const N: usize>(
     dt: f64,
     bearing: (f64, f64),
 ) -> SVector<f64, N> {
-    let (d, theta) =
-        sphere_euler_step_with(x[o], x[o + 1], bearing, u.v, u.omega, dt, MIN_DISTANCE);
+    let (d, theta) = sphere_euler_step(x[o], x[o + 1], bearing, u.v, u.omega, dt, MIN_DISTANCE);
     let mut next = *x;
     next[o] = d;
     next[o + 1] = theta;
@@ -107,8 +117,7 @@ fn corner_step<const N: usize>(
     bearing: (f64, f64),
 ) -> SVector<f64, N> {
     let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
-    let (dx, dy, theta_c) =
-        corner_euler_step_with(x[w], x[w + 1], x[w + 2], heading, u.v, u.omega, dt);
+    let (dx, dy, theta_c) = corner_euler_step(x[w], x[w + 1], x[w + 2], heading, u.v, u.omega, dt);
     let mut next = sphere_step(x, o, u, dt, bearing);
     next[w] = dx;
     next[w + 1] = dy;
@@ -177,9 +186,9 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
         dt: f64,
     ) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
         let o = SPHERE_OBJECT;
-        let bearing = with_sin_cos(center[o + 1]);
+        let bearing = SharedSinCos::new(center[o + 1]);
         propagate_each(center, plus, minus, |x| {
-            sphere_step(x, o, u, dt, sin_cos_sharing(x[o + 1], bearing))
+            sphere_step(x, o, u, dt, bearing.of(x[o + 1]))
         })
     }
 
@@ -245,11 +254,10 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
         dt: f64,
     ) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
         let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
-        let heading = with_sin_cos(center[w + 2]);
-        let bearing = with_sin_cos(center[o + 1]);
+        let heading = SharedSinCos::new(center[w + 2]);
+        let bearing = SharedSinCos::new(center[o + 1]);
         propagate_each(center, plus, minus, |x| {
-            let heading = sin_cos_sharing(x[w + 2], heading);
-            corner_step(x, u, dt, heading, sin_cos_sharing(x[o + 1], bearing))
+            corner_step(x, u, dt, heading.of(x[w + 2]), bearing.of(x[o + 1]))
         })
     }
 
