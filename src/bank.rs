@@ -796,7 +796,8 @@ fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 ) {
     for &(k, ref row, next) in rows {
         let before = r.ukf.projections;
-        let result: Result<_, FilterError> = filter_row(&mut r.ukf, system, row, next, process_sd);
+        let result: Result<_, FilterError> =
+            filter_row(&mut r.ukf, system, row, next, process_sd, false);
         match result {
             Ok(crate::world::RowStep {
                 innovation,

@@ -514,12 +514,13 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     };
     pass_with_next(source, &mut |k, row, next| {
         let before = ukf.projections;
-        let step =
-            filter_row(&mut ukf, system, row, next, process_sd).map_err(|e| Error::Numerical {
+        let step = filter_row(&mut ukf, system, row, next, process_sd, keep).map_err(|e| {
+            Error::Numerical {
                 row: k + 1,
                 time: row.t,
                 message: e.to_string(),
-            })?;
+            }
+        })?;
         let (innovation, x, p, prediction) = (step.innovation, step.x, step.p, step.prediction);
         let estimate = Estimate {
             x: &x,

@@ -158,19 +158,21 @@ pub(crate) struct RowStep<const N: usize, const M: usize> {
     pub p: SMatrix<f64, N, N>,
     /// The lower Cholesky factor of P_k, as the filter made it to check P_k.
     pub factor: Option<SMatrix<f64, N, N>>,
-    /// The prediction to the next row (none for the last row).
+    /// The prediction to the next row, for a filter a smoother will read (none for the last
+    /// row, or without `for_smoother`).
     pub prediction: Option<Prediction<N>>,
 }
 
 /// One row of the filter (SPEC §4): update with the row's currents (or predict the measurement
 /// of a missing row), keep the posterior, then predict to the next row, at `next_t`, with the
-/// row's controls.
+/// row's controls. With `for_smoother` the prediction (with its cross-covariance) is kept.
 pub(crate) fn filter_row<const N: usize, const M: usize, S>(
     ukf: &mut Ukf<N, M>,
     system: &S,
     row: &Row,
     next_t: Option<f64>,
     process_sd: &SVector<f64, N>,
+    for_smoother: bool,
 ) -> Result<RowStep<N, M>, FilterError>
 where
     S: System<N, M, Control = Control>,
@@ -186,7 +188,13 @@ where
                 v: row.v,
                 omega: row.omega,
             };
-            Some(ukf.predict(system, &control, next - row.t, process_sd)?)
+            let dt = next - row.t;
+            if for_smoother {
+                Some(ukf.predict(system, &control, dt, process_sd)?)
+            } else {
+                ukf.predict_state(system, &control, dt, process_sd)?;
+                None
+            }
         }
         None => None,
     };

@@ -235,3 +235,42 @@ fn the_cached_factor_after_an_update_is_that_of_p_to_the_bit() {
         }
     }
 }
+
+/// The time update without the smoother's cross-covariance D gives the prediction's x̄ and P̄
+/// to the bit, with the same projection and repair counts: on the corner (a nonlinear f with
+/// angles, near its walls), with α = 1 and with a negative centre weight (α = 10⁻³, where the
+/// mean is moved to keep its sigma points inside).
+#[test]
+fn the_prediction_without_its_cross_covariance_is_the_same_to_the_bit() {
+    use elocate::scenario::Scenario;
+    use elocate::scene::{Control, CornerSystem};
+    let scenario = Scenario::load(&common::repo("scenarios/corner.toml"), &[]).unwrap();
+    let system = CornerSystem::new(scenario.measurement_model::<3>().unwrap());
+    let q = scenario.filter.process_sd::<6>();
+    let truth = SVector::<f64, 6>::from_column_slice(scenario.truth.as_deref().unwrap());
+    let z = system.observe(&truth).unwrap();
+    let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for alpha in [1.0, 1e-3] {
+        let mut with_cross = scenario.filter.ukf::<6, 3>();
+        with_cross.weights = SigmaWeights::new(6, alpha, 2.0, 0.0);
+        let mut without = with_cross.clone();
+        for k in 0..40 {
+            let u = Control {
+                v: 0.02,
+                omega: 0.3 * (0.1 * k as f64).sin(),
+            };
+            with_cross.update(&system, &z).unwrap();
+            without.update(&system, &z).unwrap();
+            let prediction = with_cross.predict(&system, &u, 0.01, &q).unwrap();
+            without.predict_state(&system, &u, 0.01, &q).unwrap();
+            assert_eq!(bits(without.x.as_slice()), bits(prediction.x.as_slice()));
+            assert_eq!(bits(without.p.as_slice()), bits(prediction.p.as_slice()));
+            assert_eq!(without.projections, with_cross.projections, "row {k}");
+            assert_eq!(without.repairs, with_cross.repairs, "row {k}");
+        }
+        assert!(
+            with_cross.projections > 0 || alpha == 1.0,
+            "the projections are exercised at α = 10⁻³"
+        );
+    }
+}

@@ -424,6 +424,40 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         dt: f64,
         process_sd: &SVector<f64, N>,
     ) -> Result<Prediction<N>, FilterError> {
+        // D = Σ Wc (χ_i − x)(f(χ_i) − x̄)ᵀ; unchanged by a shift of x̄, since Σ_i ±γL_i = 0.
+        let w = self.weights;
+        let cross = self.time_update(system, control, dt, process_sd, |offsets, dp, dm| {
+            offsets * (dp - dm).transpose() * w.wi
+        })?;
+        Ok(Prediction {
+            x: self.x,
+            p: self.p,
+            cross,
+        })
+    }
+
+    /// The time update of [`Ukf::predict`] without the smoother's cross-covariance D: the same
+    /// x̄ and P̄, for a filter whose steps no backward pass reads.
+    pub fn predict_state<S: System<N, M>>(
+        &mut self,
+        system: &S,
+        control: &S::Control,
+        dt: f64,
+        process_sd: &SVector<f64, N>,
+    ) -> Result<(), FilterError> {
+        self.time_update(system, control, dt, process_sd, |_, _, _| ())
+    }
+
+    /// x̄ and P̄ (SPEC §4), and what `also` makes of the sigma points' offsets ±γL_i and of the
+    /// deviations f(χ_{±i}) − x̄.
+    fn time_update<S: System<N, M>, T>(
+        &mut self,
+        system: &S,
+        control: &S::Control,
+        dt: f64,
+        process_sd: &SVector<f64, N>,
+        also: impl FnOnce(&SMatrix<f64, N, N>, &SMatrix<f64, N, N>, &SMatrix<f64, N, N>) -> T,
+    ) -> Result<T, FilterError> {
         let l = self.factor("posterior")?;
         let sigma = SigmaPoints::new(&self.x, &l, &self.weights);
         let (x0, xp, xm) =
@@ -440,16 +474,11 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         if !all_finite(&x_pred) || !all_finite(&p_pred) {
             return Err(FilterError::NonFinite("prediction"));
         }
-        // D = Σ Wc (χ_i − x)(f(χ_i) − x̄)ᵀ; unchanged by a shift of x̄, since Σ_i ±γL_i = 0.
-        let cross = sigma.offsets * (dp - dm).transpose() * w.wi;
+        let made = also(&sigma.offsets, &dp, &dm);
         self.x = x_pred;
         self.p = p_pred;
         self.factor("predicted")?;
         self.keep_sigma_points_inside(system);
-        Ok(Prediction {
-            x: self.x,
-            p: self.p,
-            cross,
-        })
+        Ok(made)
     }
 }
