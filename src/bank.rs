@@ -428,18 +428,34 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let a_ref = 0.1 * spread.probe_length;
     let (a_min, a_max) = spread.radius_range;
 
+    // The parts of the normal equations in u = (s, δw) that do not depend on the cell: the prior
+    // on δw plus Σ_k W_kᵀW_k, Σ_k W_kᵀr_k and Σ_k |r_k|², summed row by row in the order a cell
+    // would sum them (a cell that is scored reads every row), so that each cell's equations are
+    // the same to the bit as if it had summed them itself.
+    let mut others_a = DMatrix::<f64>::from_diagonal(&prior);
+    let mut others_b = DVector::<f64>::zeros(k_others);
+    let mut rr = 0.0;
+    for (r, w, ..) in without.iter().flatten() {
+        for c in 0..k_others {
+            let wc = w.column(c);
+            others_b[c] += (0..M).map(|m| r[m] * wc[m]).sum::<f64>();
+            for d in 0..k_others {
+                others_a[(c, d)] += (0..M).map(|m| wc[m] * w[(m, d)]).sum::<f64>();
+            }
+        }
+        rr += r.norm_squared();
+    }
+
     let scores: Vec<Option<(f64, f64, DVector<f64>)>> = cells
         .par_iter()
         .map(|cell| {
             let x0 = with_object(&far, o, cell, a_ref);
             let dim = 1 + k_others;
-            // Normal equations in u = (s, δw), the prior on δw included.
             let mut a = DMatrix::<f64>::zeros(dim, dim);
             let mut b = DVector::<f64>::zeros(dim);
-            for c in 0..k_others {
-                a[(1 + c, 1 + c)] = prior[c];
-            }
-            let mut rr = 0.0;
+            a.view_mut((1, 1), (k_others, k_others))
+                .copy_from(&others_a);
+            b.rows_mut(1, k_others).copy_from(&others_b);
             for ((k, _, _), row) in rows.iter().zip(&without) {
                 let x = system.transport(&x0, &poses[*k]);
                 // Only the object's own domain rules the cell out: walls at their first
@@ -456,12 +472,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     let pw: f64 = (0..M).map(|m| p[m] * wc[m]).sum();
                     a[(0, 1 + c)] += pw;
                     a[(1 + c, 0)] += pw;
-                    b[1 + c] += (0..M).map(|m| r[m] * wc[m]).sum::<f64>();
-                    for d in 0..k_others {
-                        a[(1 + c, 1 + d)] += (0..M).map(|m| wc[m] * w[(m, d)]).sum::<f64>();
-                    }
                 }
-                rr += r.norm_squared();
             }
             let mut u = a.clone().cholesky()?.solve(&b);
             // A perfect conductor (χ = 1) perturbs −2 times as much as the insulating reference
