@@ -6,9 +6,11 @@
 //! and the best cells of a static-world grid: every cell of a square grid over the places an
 //! object can be seen from the path is scored by the record's whitened residuals through the
 //! dead-reckoned motion (one model evaluation per cell on a subsample of rows), with the object's
-//! size fitted per cell. The filters then run side by side over the record; a hypothesis that falls
-//! [`PRUNE_NATS`] behind the best, or that has converged onto a better one, is dropped. Generic
-//! over any [`StaticWorld`]; it knows nothing about electrodes.
+//! size fitted per cell. The best cells are refined by a static-world fit, and a cell whose fit
+//! lies [`SCREEN_NATS`] behind the best fit is screened out before any filter runs. The filters
+//! then run side by side over the record; a hypothesis that falls [`PRUNE_NATS`] behind the best,
+//! or that has converged onto a better one, is dropped. Generic over any [`StaticWorld`]; it
+//! knows nothing about electrodes.
 
 use crate::error::Error;
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
@@ -43,6 +45,11 @@ const REFINED_PER_START: usize = 2;
 const CELL_ITERATIONS: usize = 8;
 /// Most rows a cell's refinement reads (evenly spread over the scored rows).
 const CELL_ROWS: usize = 120;
+/// A hypothesis whose static-world fit lies this far (nats, for the whole record) behind the
+/// best fit's is not run: the same margin as [`PRUNE_NATS`], which drops a running filter.
+pub const SCREEN_NATS: f64 = PRUNE_NATS;
+/// Grid fits whose object centres lie within this distance (m) are one hypothesis.
+pub const DISTINCT_FITS: f64 = 1e-2;
 
 /// Where a hypothesis started from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -116,6 +123,9 @@ pub struct Outcome<const N: usize> {
     pub pruned_at: Option<(usize, f64)>,
     /// Why it stopped early, if the filter failed.
     pub failure: Option<String>,
+    /// Why its filter was not run, if the static-world screen left it out (it is then also
+    /// pruned at the first row, with no row processed).
+    pub screened: Option<Screened>,
     /// The posterior at each of the caller's frame rows it reached.
     pub track: Vec<SVector<f64, N>>,
     /// Its filter's every row, when the caller asked the bank to keep them (a short record): the
@@ -149,6 +159,53 @@ impl<const N: usize> Outcome<N> {
     pub fn complete(&self) -> bool {
         self.pruned_at.is_none() && self.failure.is_none()
     }
+
+    /// A hypothesis the screen left out: dropped at the first row (time `t0`), nothing processed.
+    pub fn screened_out(start: Start<N>, reason: Screened, t0: f64) -> Self {
+        Self {
+            start,
+            last: start.x,
+            log_likelihood: 0.0,
+            nis_mean: 0.0,
+            pruned_at: Some((0, t0)),
+            failure: None,
+            screened: Some(reason),
+            track: Vec::new(),
+            rows: Vec::new(),
+            projections: 0,
+            repairs: 0,
+        }
+    }
+}
+
+/// Why the static-world screen left a hypothesis's filter out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Screened {
+    /// Its fit lies this many nats (estimated for the whole record) behind the best grid fit's,
+    /// more than [`SCREEN_NATS`].
+    Behind(f64),
+    /// Its fit failed (the seed left the domain, or the record does not determine it), or grew
+    /// the sphere beyond the searched radii, where another grid fit succeeded.
+    NoFit,
+}
+
+impl Screened {
+    /// Its name in `summary.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Behind(_) => "behind",
+            Self::NoFit => "no fit",
+        }
+    }
+}
+
+/// A start the bank chose, and whether the screen lets its filter run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate<const N: usize> {
+    /// The filter's start.
+    pub start: Start<N>,
+    /// `None` when its filter runs; why not otherwise.
+    pub screened: Option<Screened>,
 }
 
 /// The bank's verdict: its outcomes best first, and whether the record tells the best apart.
@@ -300,7 +357,8 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     Some(((z - h).component_mul(inv_sd), j))
 }
 
-/// The grid's starts: the `count` best-scoring cells, at least 1.5 cells apart.
+/// The bank's starts: the `given` ones (the scenario's initial and its mirror image) and the
+/// best cells of a static-world grid, `size` in all, each with the screen's verdict.
 ///
 /// The grid is square, with spacing h = reach / 8, over the points within `reach` of the
 /// dead-reckoned path (at most 4,000 cells: h grows until they fit). First the states other than
@@ -313,9 +371,12 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// a³ scaling of the dipole: a = a_ref s^⅓, clamped to the searched radii). A cell whose sphere
 /// would touch an electrode at a scored row is skipped. Its start has σ_d = 0.6 h,
 /// σ_θ = min(0.6 h / d, 0.5), σ_a = clamp(a / 2, 2 mm, 1 cm), and the other states at
-/// base + δw with `base_sd`.
+/// base + δw with `base_sd`. Twice as many cells as the grid's share of `size`, at least 1.5
+/// cells apart, and the given starts are then each fitted by a few LM iterations over some of the
+/// scored rows; the grid's starts move to their fits, and the [`screen`] ranks every fit by its
+/// cost and decides which filters run. When no grid can be made the given starts all run.
 #[allow(clippy::too_many_arguments)]
-pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     source: &dyn Rows,
     path: &PathSummary,
@@ -323,9 +384,11 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     base: &SVector<f64, N>,
     base_sd: &SVector<f64, N>,
     spread: &Spread,
-    count: usize,
+    given: &[Start<N>],
+    size: usize,
     evaluations: usize,
-) -> Vec<Start<N>> {
+) -> Vec<Candidate<N>> {
+    let count = size.saturating_sub(given.len());
     let o = system.object_offset();
     // With the contrast estimated, cells are scored with an insulating reference (χ = −½); a
     // negative amplitude then means a conductor. The contrast belongs to the object: it is not
@@ -340,7 +403,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         far[c] = -0.5;
     }
     let Some(free) = system.observe(&far) else {
-        return Vec::new();
+        return unscreened(given);
     };
     let reach = reach(system, &far, spread, inv_sd, &free);
 
@@ -362,14 +425,14 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .filter(|c| near_path(c))
         .collect();
     if cells.is_empty() {
-        return Vec::new();
+        return unscreened(given);
     }
 
     // The rows scored, with their measurements and 1/σ (zero for a missing cell), gathered
     // with their poses into an experiment of their own (k indexes it).
     let Ok((experiment, poses)) = scored_rows(source, (evaluations / cells.len()).clamp(32, 4096))
     else {
-        return Vec::new();
+        return unscreened(given);
     };
     let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> = (0..experiment.rows())
         .filter_map(|k| {
@@ -515,7 +578,9 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     }
     // Each picked cell is refined to its local optimum of the static world over the scored rows
     // (a few LM iterations), so that a cell a few centimetres from a close pass is not
-    // misjudged; the refined worlds are ranked by their cost and kept 1 cm apart.
+    // misjudged. A refined world starts its filter with the fit's σ, three times over (at least
+    // 1 mm, or 5 mrad); a cell whose fit failed, or grew the sphere beyond the searched radii,
+    // keeps the cell's own σ.
     let stride = rows.len().div_ceil(CELL_ROWS).max(1);
     let scored: Vec<usize> = rows.iter().step_by(stride).map(|(k, _, _)| *k).collect();
     let record = Record {
@@ -524,9 +589,7 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         inv_sd: *inv_sd,
         rows: Some(&scored),
     };
-    // A refined world starts its filter with the fit's σ, three times over (at least 1 mm, or
-    // 5 mrad); a cell whose fit failed keeps the cell's own σ.
-    let mut refined: Vec<(f64, Start<N>, Vector2<f64>)> = picked
+    let fitted: Vec<Fitted<N>> = picked
         .par_iter()
         .map(|(cell, a, u)| {
             let mut x = with_object(&far, o, cell, a.abs());
@@ -536,12 +599,12 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             for (c, &i) in others.iter().enumerate() {
                 x[i] += u[1 + c];
             }
-            let fit = refine::fit_within(system, &record, &x, CELL_ITERATIONS).ok();
-            match fit {
-                Some(fit) if fit.x0[o + 2] <= spread.radius_range.1 => {
-                    let start = Start::from_fit(system, &fit, Origin::Grid);
-                    (fit.cost, start, system.center(&fit.x0))
-                }
+            match refine::fit_within(system, &record, &x, CELL_ITERATIONS) {
+                Ok(fit) if fit.x0[o + 2] <= spread.radius_range.1 => Fitted {
+                    start: Start::from_fit(system, &fit, Origin::Grid),
+                    fit: Some((fit.cost, fit.rows)),
+                    center: system.center(&fit.x0),
+                },
                 _ => {
                     let mut sd = *base_sd;
                     sd[o] = 0.6 * h;
@@ -552,22 +615,81 @@ pub fn grid_starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                         sd,
                         origin: Origin::Grid,
                     };
-                    (f64::INFINITY, start, *cell)
+                    Fitted {
+                        start,
+                        fit: None,
+                        center: *cell,
+                    }
                 }
             }
         })
         .collect();
-    refined.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut kept: Vec<(Start<N>, Vector2<f64>)> = Vec::new();
-    for (_, start, center) in refined {
+    let mut candidates = unscreened(given);
+    candidates.extend(screen(fitted, count, source.counts().measured_rows));
+    candidates
+}
+
+/// A grid start and the static-world fit from its cell: (Σ|r|², rows) and the fitted object
+/// centre (the cell's when the fit failed).
+struct Fitted<const N: usize> {
+    start: Start<N>,
+    fit: Option<(f64, usize)>,
+    center: Vector2<f64>,
+}
+
+/// The `count` best grid starts by the cost of their fits, [`DISTINCT_FITS`] apart, with the
+/// screen's verdict on each: a fit more than [`SCREEN_NATS`] behind the best one is not run,
+/// nor is a failed fit when another succeeded. A fit's deficit is ½ Δ(Σ|r|²) scaled from its
+/// rows to the record's `measured` rows: the whole record's log-likelihood deficit of a static
+/// world. (The filter that starts at a fit follows it, and the old bank dropped the filters of
+/// such fits at its first pruning: measured 10⁸ nats behind on the bundled corner record.)
+fn screen<const N: usize>(
+    mut fitted: Vec<Fitted<N>>,
+    count: usize,
+    measured: usize,
+) -> Vec<Candidate<N>> {
+    let cost = |f: &Fitted<N>| f.fit.map_or(f64::INFINITY, |(cost, _)| cost);
+    fitted.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
+    let best = fitted.first().and_then(|f| f.fit).map(|(cost, _)| cost);
+    let mut kept: Vec<Fitted<N>> = Vec::new();
+    for f in fitted {
         if kept.len() >= count {
             break;
         }
-        if kept.iter().all(|(_, c)| (c - center).norm() >= 1e-2) {
-            kept.push((start, center));
+        if kept
+            .iter()
+            .all(|k| (k.center - f.center).norm() >= DISTINCT_FITS)
+        {
+            kept.push(f);
         }
     }
-    kept.into_iter().map(|(start, _)| start).collect()
+    kept.into_iter()
+        .map(|f| {
+            let screened = match (f.fit, best) {
+                (Some((c, rows)), Some(best)) => {
+                    let deficit = 0.5 * (c - best) * measured.max(rows) as f64 / rows as f64;
+                    (deficit > SCREEN_NATS).then_some(Screened::Behind(deficit))
+                }
+                (None, Some(_)) => Some(Screened::NoFit),
+                (_, None) => None,
+            };
+            Candidate {
+                start: f.start,
+                screened,
+            }
+        })
+        .collect()
+}
+
+/// The given starts, each to be run (the grid could not be made).
+fn unscreened<const N: usize>(given: &[Start<N>]) -> Vec<Candidate<N>> {
+    given
+        .iter()
+        .map(|&start| Candidate {
+            start,
+            screened: None,
+        })
+        .collect()
 }
 
 /// Most rows read ahead of the bank's filters.
@@ -598,10 +720,8 @@ impl<const N: usize, const M: usize> Running<'_, N, M> {
 /// the record, while filters are still converging), and one
 /// that has converged onto a better one (object centre, radius and walls within 1 mm) is merged
 /// into it. `template` supplies the sigma weights and Rm; `frames` are the rows whose posterior
-/// each outcome keeps for drawing. Hypotheses within [`AMBIGUITY_NATS`] of the best are ordered
-/// by their distance from `prior`, the user's first estimate, when there is one (`last_pose` is
-/// the sensor's pose at the last row, to take each one back to the first row).
-#[allow(clippy::too_many_arguments)]
+/// each outcome keeps for drawing; with `keep`, every row of each filter is kept. The outcomes
+/// come in the order of `starts` ([`judge`] ranks them).
 pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     template: &Ukf<N, M>,
@@ -609,10 +729,8 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     source: &dyn Rows,
     starts: &[Start<N>],
     frames: &[usize],
-    prior: Option<&Start<N>>,
-    last_pose: &Pose,
     keep: bool,
-) -> Result<Verdict<N>, Error> {
+) -> Result<Vec<Outcome<N>>, Error> {
     let rows = source.rows();
     let mut running: Vec<Running<'_, N, M>> = starts
         .iter()
@@ -629,6 +747,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     nis_mean: 0.0,
                     pruned_at: None,
                     failure: None,
+                    screened: None,
                     track: Vec::with_capacity(frames.len()),
                     rows: Vec::with_capacity(if keep { rows } else { 0 }),
                     projections: 0,
@@ -717,7 +836,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         }
         Ok(())
     })?;
-    let mut outcomes: Vec<Outcome<N>> = running
+    Ok(running
         .into_iter()
         .map(|mut r| {
             r.outcome.last = r.ukf.x;
@@ -730,10 +849,23 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             };
             r.outcome
         })
-        .collect();
+        .collect())
+}
+
+/// The bank's verdict on its outcomes: the complete ones by log-likelihood, best first, then
+/// the pruned, failed and screened ones. Hypotheses within [`AMBIGUITY_NATS`] of the best are
+/// ordered by their distance from `prior`, the user's first estimate, when there is one
+/// (`last_pose` is the sensor's pose at the last row, to take each one back to the first row).
+pub fn judge<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    mut outcomes: Vec<Outcome<N>>,
+    prior: Option<&Start<N>>,
+    last_pose: &Pose,
+) -> Verdict<N> {
     outcomes.sort_by(|a, b| {
         b.complete()
             .cmp(&a.complete())
+            .then(a.screened.is_some().cmp(&b.screened.is_some()))
             .then(b.log_likelihood.total_cmp(&a.log_likelihood))
     });
     // Among the hypotheses the record cannot tell from the best, the user's first estimate
@@ -770,11 +902,11 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         outcomes[0].complete()
             && (outcomes[0].log_likelihood - outcomes[i].log_likelihood).abs() < AMBIGUITY_NATS
     });
-    Ok(Verdict {
+    Verdict {
         outcomes,
         runner_up,
         ambiguous,
-    })
+    }
 }
 
 /// Whether two states put the object (centre and radius) and every other length within

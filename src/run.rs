@@ -5,7 +5,7 @@
 //! [`RunOutput`] (what the sinks iterate, whichever estimator made them), and a streamed run
 //! writes them as they come ([`crate::output::stream`]).
 
-use crate::bank::{self, Origin, Spread, Start, Verdict};
+use crate::bank::{self, Origin, Outcome, Spread, Start, Verdict};
 use crate::error::{Error, InputError, Location};
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
 use crate::filter::{SmootherStep, System, Ukf, rts_smooth};
@@ -129,6 +129,8 @@ pub struct HypothesisReport {
     pub pruned_at: Option<f64>,
     /// Why its filter failed, if it did.
     pub failure: Option<String>,
+    /// Why the static-world screen left its filter out, if it did.
+    pub screened: Option<bank::Screened>,
 }
 
 /// What the bank found.
@@ -485,8 +487,39 @@ struct FilterPass<const N: usize, const M: usize> {
     predicted: Vec<SVector<f64, M>>,
     /// The rows at `frames` (for the other hypotheses' tracks).
     frame_rows: Vec<Row>,
+    /// The posterior at `frames`.
+    track: Vec<SVector<f64, N>>,
+    /// The last row's posterior.
+    last_x: SVector<f64, N>,
+    /// Σ log N(z_k; ẑ_k, S_k) and Σ NIS over the measured rows, and their count.
+    log_likelihood: f64,
+    nis_sum: f64,
+    nis_rows: usize,
     projections: u64,
     repairs: u64,
+}
+
+impl<const N: usize, const M: usize> FilterPass<N, M> {
+    /// The pass as one of the bank's hypotheses, from `start`, run to the end.
+    fn outcome(&self, start: Start<N>) -> Outcome<N> {
+        Outcome {
+            start,
+            last: self.last_x,
+            log_likelihood: self.log_likelihood,
+            nis_mean: if self.nis_rows > 0 {
+                self.nis_sum / self.nis_rows as f64
+            } else {
+                0.0
+            },
+            pruned_at: None,
+            failure: None,
+            screened: None,
+            track: self.track.clone(),
+            rows: Vec::new(),
+            projections: self.projections,
+            repairs: self.repairs,
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -509,6 +542,11 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         steps: Vec::with_capacity(if keep { rows } else { 0 }),
         predicted: Vec::with_capacity(if keep { rows } else { 0 }),
         frame_rows: Vec::with_capacity(frames.len()),
+        track: Vec::with_capacity(frames.len()),
+        last_x: ukf.x,
+        log_likelihood: 0.0,
+        nis_sum: 0.0,
+        nis_rows: 0,
         projections: 0,
         repairs: 0,
     };
@@ -531,12 +569,19 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         record.projections = (ukf.projections - before) as u32;
         sink.record(Estimator::Filter, &record)?;
         pass.last_p = p;
+        pass.last_x = x;
+        if let (Some(nis), Some(ll)) = (innovation.nis, innovation.log_likelihood) {
+            pass.nis_sum += nis;
+            pass.nis_rows += 1;
+            pass.log_likelihood += ll;
+        }
         if keep {
             pass.steps.push(SmootherStep { x, p, prediction });
             pass.predicted.push(innovation.predicted);
         }
         if frames.get(pass.frame_rows.len()) == Some(&k) {
             pass.frame_rows.push(*row);
+            pass.track.push(x);
         }
         Ok(())
     })?;
@@ -562,6 +607,11 @@ fn kept_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         steps: Vec::new(),
         predicted: Vec::new(),
         frame_rows: Vec::with_capacity(frames.len()),
+        track: Vec::new(),
+        last_x: best.last,
+        log_likelihood: best.log_likelihood,
+        nis_sum: 0.0,
+        nis_rows: 0,
         projections: best.projections,
         repairs: best.repairs,
     };
@@ -586,7 +636,7 @@ fn kept_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 
 /// The scene's spread for the bank: the probe's length ℓ (largest distance between two electrode
 /// surfaces), and radii from ℓ/50 to ℓ/3.
-fn spread(scenario: &Scenario) -> Spread {
+pub fn spread(scenario: &Scenario) -> Spread {
     let e = &scenario.electrodes;
     let mut length: f64 = 0.0;
     for a in e {
@@ -628,6 +678,9 @@ where
         Search::Off => Vec::new(),
     };
 
+    let keep = options.smooth || options.refine;
+    // The filter's pass, when the bank's lone hypothesis has made it already.
+    let mut streamed: Option<FilterPass<N, M>> = None;
     let (start, verdict, last_pose) = match settings.search {
         Search::Off => {
             let start = given.ok_or_else(|| {
@@ -640,18 +693,18 @@ where
         }
         Search::Bank { size } => {
             let path = PathSummary::of(source)?;
-            let mut starts: Vec<Start<N>> = Vec::new();
+            let mut given_starts: Vec<Start<N>> = Vec::new();
             if let Some(given) = given {
-                starts.push(given);
-                starts.push(Start {
+                given_starts.push(given);
+                given_starts.push(Start {
                     x: bank::mirror(&given.x, o),
                     origin: Origin::Mirror,
                     ..given
                 });
-                starts.truncate(size);
+                given_starts.truncate(size);
             }
             let evaluations = 3 * rows * (2 * N + 1);
-            starts.extend(bank::grid_starts(
+            let candidates = bank::starts(
                 system,
                 source,
                 &path,
@@ -659,31 +712,51 @@ where
                 &template.x,
                 &SVector::from_column_slice(&settings.initial_sd),
                 &spread(scenario),
-                size.saturating_sub(starts.len()),
+                &given_starts,
+                size,
                 evaluations,
-            ));
-            if starts.is_empty() {
+            );
+            let running: Vec<Start<N>> = candidates
+                .iter()
+                .filter(|c| c.screened.is_none())
+                .map(|c| c.start)
+                .collect();
+            if running.is_empty() {
                 return Err(InputError::at(
                     Location::WholeFile(scenario.path.clone()),
                     "the bank found no place the object could be: give filter.initial",
                 )
                 .into());
             }
-            let verdict = bank::run_bank(
-                system,
-                &template,
-                &q,
-                source,
-                &starts,
-                &frames,
-                given.as_ref(),
-                &path.last,
-                // A short record in memory: the bank keeps its filters' rows, and the winner's
-                // table is made from them instead of by running its filter again.
-                !(options.smooth || options.refine)
-                    && run.memory.is_some()
-                    && rows.saturating_mul(starts.len()) <= KEPT_ROWS,
-            )?;
+            let screened = candidates.iter().filter_map(|c| {
+                c.screened
+                    .map(|reason| Outcome::screened_out(c.start, reason, path.first_time))
+            });
+            // The run's table is the bank's filter's unless the contrast's refinement restarts
+            // it: a lone hypothesis then streams its rows into the sink as it goes.
+            let final_is_bank = system.contrast_index().is_none() || run.memory.is_none();
+            let mut outcomes = if let ([only], true) = (running.as_slice(), final_is_bank) {
+                let done = filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
+                let outcome = done.outcome(*only);
+                streamed = Some(done);
+                vec![outcome]
+            } else {
+                bank::run_bank(
+                    system,
+                    &template,
+                    &q,
+                    source,
+                    &running,
+                    &frames,
+                    // A short record in memory: the bank keeps its filters' rows, and the
+                    // winner's table is made from them instead of by running its filter again.
+                    !keep
+                        && run.memory.is_some()
+                        && rows.saturating_mul(running.len()) <= KEPT_ROWS,
+                )?
+            };
+            outcomes.extend(screened);
+            let verdict = bank::judge(system, outcomes, given.as_ref(), &path.last);
             (verdict.outcomes[0].start, Some(verdict), Some(path.last))
         }
     };
@@ -706,13 +779,13 @@ where
         .unwrap_or(start),
         _ => start,
     };
-    let keep = options.smooth || options.refine;
     let kept = verdict
         .as_ref()
         .map(|v| &v.outcomes[0])
         .filter(|best| !keep && best.start == start && best.complete() && best.rows.len() == rows);
-    let pass = match (kept, run.memory) {
-        (Some(best), Some(experiment)) => kept_pass(system, experiment, best, &frames, sink)?,
+    let pass = match (streamed, kept, run.memory) {
+        (Some(pass), ..) => pass,
+        (_, Some(best), Some(experiment)) => kept_pass(system, experiment, best, &frames, sink)?,
         _ => filter_pass(system, &template, &start, &q, source, keep, &frames, sink)?,
     };
     let mut steps = pass.steps;
@@ -897,6 +970,7 @@ fn search_report<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             nis_mean: h.nis_mean,
             pruned_at: h.pruned_at.map(|(_, t)| t),
             failure: h.failure.clone(),
+            screened: h.screened,
         })
         .collect();
     let best = &verdict.outcomes[0];

@@ -98,6 +98,8 @@ pub struct PathSummary {
     pub points: Vec<Vector2<f64>>,
     /// The pose at the last row.
     pub last: Pose,
+    /// The time of the first row (s).
+    pub first_time: f64,
 }
 
 /// Positions kept along the path by [`PathSummary`].
@@ -134,8 +136,12 @@ impl PathSummary {
                 position: Vector2::zeros(),
                 heading: 0.0,
             },
+            first_time: 0.0,
         };
-        pass_with_poses(rows, &mut |k, _, pose| {
+        pass_with_poses(rows, &mut |k, row, pose| {
+            if k == 0 {
+                summary.first_time = row.t;
+            }
             summary.lo = summary.lo.inf(&pose.position);
             summary.hi = summary.hi.sup(&pose.position);
             if k % stride == 0 {

@@ -271,3 +271,133 @@ fn the_bank_reports_its_hypotheses_and_the_sweep_table_its_verdict() {
         assert!(cells[count].parse::<usize>().unwrap() >= 2, "{row}");
     }
 }
+
+/// The screen (issue 11): the grid starts whose static-world fits lie more than
+/// [`bank::SCREEN_NATS`] behind the best one are not run. The oracle is the bank without its
+/// screen, every start's filter run side by side: on the bundled corner record it picks the
+/// same winner, with the same log-likelihood and last state to the bit, and it drops every
+/// screened start's filter at its first pruning. The verdict of the bank without an object
+/// `initial` (one start runs, its rows streamed straight into the table) is that of the same
+/// start run by the bank's own filters, to the bit.
+#[test]
+fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
+    use elocate::bank::{self, Origin, Screened, Start};
+    use elocate::scene::CornerSystem;
+    use elocate::world::PathSummary;
+    use nalgebra::SVector;
+
+    let path = "scenarios/corner.toml";
+    let scenario = load(path, &[]);
+    let experiment = elocate::pipeline::load_experiment(&scenario, None).unwrap();
+    let system = CornerSystem::new(scenario.measurement_model::<3>().unwrap());
+    let settings = &scenario.filter;
+    let template = settings.ukf::<6, 3>();
+    let q = settings.process_sd::<6>();
+    let inv_sd = SVector::<f64, 3>::from_fn(|i, _| 1.0 / settings.measurement_sd[i]);
+    let base_sd = SVector::<f64, 6>::from_column_slice(&settings.initial_sd);
+    let summary = PathSummary::of(&experiment).unwrap();
+    let given = Start {
+        x: template.x,
+        sd: base_sd,
+        origin: Origin::Initial,
+    };
+    let mirror = Start {
+        x: bank::mirror(&given.x, 3),
+        origin: Origin::Mirror,
+        ..given
+    };
+    let rows = experiment.t.len();
+    let candidates = bank::starts(
+        &system,
+        &experiment,
+        &summary,
+        &inv_sd,
+        &template.x,
+        &base_sd,
+        &elocate::run::spread(&scenario),
+        &[given, mirror],
+        8,
+        3 * rows * 13,
+    );
+    assert_eq!(candidates.len(), 8);
+    let screened: Vec<_> = candidates.iter().filter(|c| c.screened.is_some()).collect();
+    // Measured: 5 of the 6 grid starts, each about 10⁸ nats behind.
+    assert_eq!(screened.len(), 5);
+    assert!(screened.iter().all(|c| c.start.origin == Origin::Grid
+        && matches!(c.screened, Some(Screened::Behind(d)) if d > 1e6)));
+
+    let frames = elocate::experiment::frame_rows(rows, 200);
+    let side_by_side = |starts: &[Start<6>]| {
+        bank::run_bank(&system, &template, &q, &experiment, starts, &frames, false).unwrap()
+    };
+    let all: Vec<Start<6>> = candidates.iter().map(|c| c.start).collect();
+    let running: Vec<Start<6>> = candidates
+        .iter()
+        .filter(|c| c.screened.is_none())
+        .map(|c| c.start)
+        .collect();
+    let unscreened = bank::judge(&system, side_by_side(&all), Some(&given), &summary.last);
+    let screened_verdict =
+        bank::judge(&system, side_by_side(&running), Some(&given), &summary.last);
+    let (a, b) = (&unscreened.outcomes[0], &screened_verdict.outcomes[0]);
+    assert_eq!(a.start, b.start);
+    assert_eq!(a.log_likelihood.to_bits(), b.log_likelihood.to_bits());
+    assert_eq!(a.last, b.last);
+    // Every screened start's filter, run anyway, is dropped at the first pruning (a quarter of
+    // the record in, the first chunk end after it: row 625 of 2,501), hopelessly behind.
+    for c in &screened {
+        let outcome = unscreened
+            .outcomes
+            .iter()
+            .find(|o| o.start == c.start)
+            .unwrap();
+        let (row, _) = outcome.pruned_at.expect("pruned");
+        assert!(row < rows / 2, "pruned at row {row}");
+        assert!(outcome.log_likelihood < a.log_likelihood - bank::PRUNE_NATS);
+    }
+
+    // Without an object initial: one start runs, its rows streamed into the table.
+    let text = std::fs::read_to_string(repo(path)).unwrap().replace(
+        "initial    = { dx = 0.40, dy = 0.20, theta_c = 0.1,   d = 0.20, theta = 0.40, a = 0.015 }",
+        "initial    = { dx = 0.40, dy = 0.20, theta_c = 0.1 }",
+    );
+    let bare = Scenario::parse(&repo(path), text, &[]).unwrap();
+    let output = run(&bare, &experiment, RunOptions::default()).unwrap();
+    let search = output.search.as_ref().unwrap();
+    assert_eq!(
+        search
+            .hypotheses
+            .iter()
+            .filter(|h| h.screened.is_none())
+            .count(),
+        1
+    );
+    let template = bare.filter.ukf::<6, 3>();
+    let candidates = bank::starts(
+        &system,
+        &experiment,
+        &summary,
+        &inv_sd,
+        &template.x,
+        &base_sd,
+        &elocate::run::spread(&bare),
+        &[],
+        8,
+        3 * rows * 13,
+    );
+    let only: Vec<Start<6>> = candidates
+        .iter()
+        .filter(|c| c.screened.is_none())
+        .map(|c| c.start)
+        .collect();
+    assert_eq!(only.len(), 1);
+    let by_the_bank = &side_by_side(&only)[0];
+    let best = &search.hypotheses[0];
+    assert_eq!(
+        best.log_likelihood.to_bits(),
+        by_the_bank.log_likelihood.to_bits()
+    );
+    assert_eq!(best.final_state, by_the_bank.last.as_slice());
+    let last = output.filter().records.last().unwrap();
+    assert_eq!(&last.state[..6], by_the_bank.last.as_slice());
+}

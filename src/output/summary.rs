@@ -3,6 +3,7 @@
 //! `position_error_final`, `position_error_mean`; a cube adds `a_over_side`.
 
 use super::drawing::chi_square_95;
+use crate::bank::Screened;
 use crate::run::{Estimator, MAX_STATES, RunOutput, StepRecord, position_error, state_error};
 use crate::scene::Scene;
 use serde_json::{Map, Value, json};
@@ -540,6 +541,14 @@ pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) 
                     }
                     if let Some(failure) = &h.failure {
                         entry.insert("failure".into(), json!(failure));
+                    }
+                    if let Some(screened) = h.screened {
+                        let mut reason = Map::new();
+                        reason.insert("reason".into(), json!(screened.name()));
+                        if let Screened::Behind(deficit) = screened {
+                            reason.insert("deficit".into(), json!(deficit));
+                        }
+                        entry.insert("screened".into(), Value::Object(reason));
                     }
                     Value::Object(entry)
                 })
