@@ -307,18 +307,22 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
         ..given
     };
     let rows = experiment.t.len();
-    let candidates = bank::starts(
-        &system,
-        &experiment,
-        &summary,
-        &inv_sd,
-        &template.x,
-        &base_sd,
-        &elocate::run::spread(&scenario),
-        &[given, mirror],
-        8,
-        3 * rows * 13,
-    );
+    // The default bank: 8 starts, a grid budget of three filters' model evaluations.
+    let starts_of = |scenario: &Scenario, given: &[Start<6>]| {
+        bank::starts(
+            &system,
+            &experiment,
+            &summary,
+            &inv_sd,
+            &scenario.filter.ukf::<6, 3>().x,
+            &base_sd,
+            &elocate::run::spread(scenario),
+            given,
+            8,
+            3 * rows * 13,
+        )
+    };
+    let candidates = starts_of(&scenario, &[given, mirror]);
     assert_eq!(candidates.len(), 8);
     let screened: Vec<_> = candidates.iter().filter(|c| c.screened.is_some()).collect();
     // Measured: 5 of the 6 grid starts, each about 10⁸ nats behind.
@@ -372,19 +376,7 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
             .count(),
         1
     );
-    let template = bare.filter.ukf::<6, 3>();
-    let candidates = bank::starts(
-        &system,
-        &experiment,
-        &summary,
-        &inv_sd,
-        &template.x,
-        &base_sd,
-        &elocate::run::spread(&bare),
-        &[],
-        8,
-        3 * rows * 13,
-    );
+    let candidates = starts_of(&bare, &[]);
     let only: Vec<Start<6>> = candidates
         .iter()
         .filter(|c| c.screened.is_none())
