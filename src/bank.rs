@@ -39,8 +39,14 @@ pub const SAME_PLACE: f64 = 3e-3;
 const MERGE_DISTANCE: f64 = 1e-3;
 /// Whitened perturbation (units of σ) at which a sphere counts as seen; sets the reach.
 const SEEN_SIGMA: f64 = 3.0;
+/// The grid's budget of model evaluations for a record of `rows` rows and `states` states: as
+/// many as one filter over the record makes (2N + 1 a row).
+pub fn grid_evaluations(rows: usize, states: usize) -> usize {
+    rows * (2 * states + 1)
+}
+
 /// Cells refined per start the bank keeps from the grid.
-const REFINED_PER_START: usize = 2;
+const REFINED_PER_START: usize = 1;
 /// LM iterations given to each refined cell.
 const CELL_ITERATIONS: usize = 8;
 /// Most rows a cell's refinement reads (evenly spread over the scored rows).
@@ -371,7 +377,7 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// a³ scaling of the dipole: a = a_ref s^⅓, clamped to the searched radii). A cell whose sphere
 /// would touch an electrode at a scored row is skipped. Its start has σ_d = 0.6 h,
 /// σ_θ = min(0.6 h / d, 0.5), σ_a = clamp(a / 2, 2 mm, 1 cm), and the other states at
-/// base + δw with `base_sd`. Twice as many cells as the grid's share of `size`, at least 1.5
+/// base + δw with `base_sd`. As many cells as the grid's share of `size`, at least 1.5
 /// cells apart, and the given starts are then each fitted by a few LM iterations over some of the
 /// scored rows; the grid's starts move to their fits, and the [`screen`] ranks every fit by its
 /// cost and decides which filters run. When no grid can be made the given starts all run.

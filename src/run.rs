@@ -703,7 +703,6 @@ where
                 });
                 given_starts.truncate(size);
             }
-            let evaluations = 3 * rows * (2 * N + 1);
             let candidates = bank::starts(
                 system,
                 source,
@@ -714,7 +713,7 @@ where
                 &spread(scenario),
                 &given_starts,
                 size,
-                evaluations,
+                bank::grid_evaluations(rows, N),
             );
             let running: Vec<Start<N>> = candidates
                 .iter()

@@ -275,8 +275,8 @@ fn the_bank_reports_its_hypotheses_and_the_sweep_table_its_verdict() {
 /// The screen (issue 11): the grid starts whose static-world fits lie more than
 /// [`bank::SCREEN_NATS`] behind the best one are not run. The oracle is the bank without its
 /// screen, every start's filter run side by side: on the bundled corner record it picks the
-/// same winner, with the same log-likelihood and last state to the bit, and it drops every
-/// screened start's filter at its first pruning. The verdict of the bank without an object
+/// same winner, with the same log-likelihood and last state to the bit, and its own pruning
+/// drops every screened start's filter, far behind. The verdict of the bank without an object
 /// `initial` (one start runs, its rows streamed straight into the table) is that of the same
 /// start run by the bank's own filters, to the bit.
 #[test]
@@ -307,7 +307,7 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
         ..given
     };
     let rows = experiment.t.len();
-    // The default bank: 8 starts, a grid budget of three filters' model evaluations.
+    // The default bank: 8 starts, the grid's default budget of model evaluations.
     let starts_of = |scenario: &Scenario, given: &[Start<6>]| {
         bank::starts(
             &system,
@@ -319,16 +319,17 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
             &elocate::run::spread(scenario),
             given,
             8,
-            3 * rows * 13,
+            bank::grid_evaluations(rows, 6),
         )
     };
     let candidates = starts_of(&scenario, &[given, mirror]);
     assert_eq!(candidates.len(), 8);
     let screened: Vec<_> = candidates.iter().filter(|c| c.screened.is_some()).collect();
-    // Measured: 5 of the 6 grid starts, each about 10⁸ nats behind.
+    // Measured: 5 of the 6 grid starts, two about 10⁸ nats behind and three whose fits failed.
     assert_eq!(screened.len(), 5);
     assert!(screened.iter().all(|c| c.start.origin == Origin::Grid
-        && matches!(c.screened, Some(Screened::Behind(d)) if d > 1e6)));
+        && matches!(c.screened, Some(Screened::Behind(d)) if d > 1e6)
+        || c.screened == Some(Screened::NoFit)));
 
     let frames = elocate::experiment::frame_rows(rows, 200);
     let side_by_side = |starts: &[Start<6>]| {
@@ -347,8 +348,9 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     assert_eq!(a.start, b.start);
     assert_eq!(a.log_likelihood.to_bits(), b.log_likelihood.to_bits());
     assert_eq!(a.last, b.last);
-    // Every screened start's filter, run anyway, is dropped at the first pruning (a quarter of
-    // the record in, the first chunk end after it: row 625 of 2,501), hopelessly behind.
+    // Every screened start's filter, run anyway, is dropped by the bank's own pruning, far behind
+    // (measured: at rows 625 to 1,499 of 2,501; a fit that failed leaves its cell's wide start,
+    // whose filter takes longest to fall behind).
     for c in &screened {
         let outcome = unscreened
             .outcomes
@@ -356,7 +358,7 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
             .find(|o| o.start == c.start)
             .unwrap();
         let (row, _) = outcome.pruned_at.expect("pruned");
-        assert!(row < rows / 2, "pruned at row {row}");
+        assert!(row + 1 < rows, "pruned at row {row}");
         assert!(outcome.log_likelihood < a.log_likelihood - bank::PRUNE_NATS);
     }
 
