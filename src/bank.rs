@@ -377,10 +377,11 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// a³ scaling of the dipole: a = a_ref s^⅓, clamped to the searched radii). A cell whose sphere
 /// would touch an electrode at a scored row is skipped. Its start has σ_d = 0.6 h,
 /// σ_θ = min(0.6 h / d, 0.5), σ_a = clamp(a / 2, 2 mm, 1 cm), and the other states at
-/// base + δw with `base_sd`. As many cells as the grid's share of `size`, at least 1.5
-/// cells apart, and the given starts are then each fitted by a few LM iterations over some of the
-/// scored rows; the grid's starts move to their fits, and the [`screen`] ranks every fit by its
-/// cost and decides which filters run. When no grid can be made the given starts all run.
+/// base + δw with `base_sd`. As many of the best cells as the grid's share of `size`, at least
+/// 1.5 cells apart, are then each fitted by a few LM iterations over some of the scored rows;
+/// the grid's starts move to their fits, and the [`screen`] ranks the fits by their cost and
+/// decides which of them run. The given starts always run (all the starts, when no grid can be
+/// made).
 #[allow(clippy::too_many_arguments)]
 pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,

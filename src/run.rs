@@ -500,8 +500,9 @@ struct FilterPass<const N: usize, const M: usize> {
 }
 
 impl<const N: usize, const M: usize> FilterPass<N, M> {
-    /// The pass as one of the bank's hypotheses, from `start`, run to the end.
-    fn outcome(&self, start: Start<N>) -> Outcome<N> {
+    /// The pass as one of the bank's hypotheses, from `start`, run to the end (its track moves
+    /// into the outcome).
+    fn outcome(&mut self, start: Start<N>) -> Outcome<N> {
         Outcome {
             start,
             last: self.last_x,
@@ -514,7 +515,7 @@ impl<const N: usize, const M: usize> FilterPass<N, M> {
             pruned_at: None,
             failure: None,
             screened: None,
-            track: self.track.clone(),
+            track: std::mem::take(&mut self.track),
             rows: Vec::new(),
             projections: self.projections,
             repairs: self.repairs,
@@ -607,9 +608,10 @@ fn kept_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         steps: Vec::new(),
         predicted: Vec::new(),
         frame_rows: Vec::with_capacity(frames.len()),
+        // The bank's outcome holds its track and its sums.
         track: Vec::new(),
         last_x: best.last,
-        log_likelihood: best.log_likelihood,
+        log_likelihood: 0.0,
         nis_sum: 0.0,
         nis_rows: 0,
         projections: best.projections,
@@ -735,7 +737,8 @@ where
             // it: a lone hypothesis then streams its rows into the sink as it goes.
             let final_is_bank = system.contrast_index().is_none() || run.memory.is_none();
             let mut outcomes = if let ([only], true) = (running.as_slice(), final_is_bank) {
-                let done = filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
+                let mut done =
+                    filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
                 let outcome = done.outcome(*only);
                 streamed = Some(done);
                 vec![outcome]
