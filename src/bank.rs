@@ -702,12 +702,35 @@ fn unscreened<const N: usize>(given: &[Start<N>]) -> Vec<Candidate<N>> {
 /// Most rows read ahead of the bank's filters.
 const BUFFERED_ROWS: usize = 4096;
 
+/// The mean NIS of a filter over the measured rows it has processed.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct NisMean {
+    sum: f64,
+    rows: usize,
+}
+
+impl NisMean {
+    /// Counts one measured row's NIS.
+    pub(crate) fn add(&mut self, nis: f64) {
+        self.sum += nis;
+        self.rows += 1;
+    }
+
+    /// The mean so far (0 before any measured row).
+    pub(crate) fn mean(&self) -> f64 {
+        if self.rows > 0 {
+            self.sum / self.rows as f64
+        } else {
+            0.0
+        }
+    }
+}
+
 /// A filter of the bank as it runs.
 struct Running<'a, const N: usize, const M: usize> {
     ukf: Ukf<N, M>,
     outcome: Outcome<N>,
-    nis_sum: f64,
-    nis_rows: usize,
+    nis: NisMean,
     /// Its log-likelihood when the current chunk began.
     at_chunk_start: f64,
     frames: &'a [usize],
@@ -760,8 +783,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     projections: 0,
                     repairs: 0,
                 },
-                nis_sum: 0.0,
-                nis_rows: 0,
+                nis: NisMean::default(),
                 at_chunk_start: 0.0,
                 frames,
                 keep,
@@ -849,11 +871,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             r.outcome.last = r.ukf.x;
             r.outcome.projections = r.ukf.projections;
             r.outcome.repairs = r.ukf.repairs;
-            r.outcome.nis_mean = if r.nis_rows > 0 {
-                r.nis_sum / r.nis_rows as f64
-            } else {
-                0.0
-            };
+            r.outcome.nis_mean = r.nis.mean();
             r.outcome
         })
         .collect())
@@ -967,8 +985,7 @@ fn advance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
                     });
                 }
                 if let (Some(nis), Some(ll)) = (innovation.nis, innovation.log_likelihood) {
-                    r.nis_sum += nis;
-                    r.nis_rows += 1;
+                    r.nis.add(nis);
                     r.outcome.log_likelihood += ll;
                 }
                 if r.frames.get(r.outcome.track.len()) == Some(&k) {

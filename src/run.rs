@@ -491,10 +491,9 @@ struct FilterPass<const N: usize, const M: usize> {
     track: Vec<SVector<f64, N>>,
     /// The last row's posterior.
     last_x: SVector<f64, N>,
-    /// Σ log N(z_k; ẑ_k, S_k) and Σ NIS over the measured rows, and their count.
+    /// Σ log N(z_k; ẑ_k, S_k) and the mean NIS over the measured rows.
     log_likelihood: f64,
-    nis_sum: f64,
-    nis_rows: usize,
+    nis: bank::NisMean,
     projections: u64,
     repairs: u64,
 }
@@ -507,11 +506,7 @@ impl<const N: usize, const M: usize> FilterPass<N, M> {
             start,
             last: self.last_x,
             log_likelihood: self.log_likelihood,
-            nis_mean: if self.nis_rows > 0 {
-                self.nis_sum / self.nis_rows as f64
-            } else {
-                0.0
-            },
+            nis_mean: self.nis.mean(),
             pruned_at: None,
             failure: None,
             screened: None,
@@ -546,8 +541,7 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         track: Vec::with_capacity(frames.len()),
         last_x: ukf.x,
         log_likelihood: 0.0,
-        nis_sum: 0.0,
-        nis_rows: 0,
+        nis: bank::NisMean::default(),
         projections: 0,
         repairs: 0,
     };
@@ -572,8 +566,7 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         pass.last_p = p;
         pass.last_x = x;
         if let (Some(nis), Some(ll)) = (innovation.nis, innovation.log_likelihood) {
-            pass.nis_sum += nis;
-            pass.nis_rows += 1;
+            pass.nis.add(nis);
             pass.log_likelihood += ll;
         }
         if keep {
@@ -612,8 +605,7 @@ fn kept_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         track: Vec::new(),
         last_x: best.last,
         log_likelihood: 0.0,
-        nis_sum: 0.0,
-        nis_rows: 0,
+        nis: bank::NisMean::default(),
         projections: best.projections,
         repairs: best.repairs,
     };
