@@ -30,6 +30,16 @@ pub enum RefineError {
     /// The information matrix is singular: the record does not determine every parameter.
     #[error("the Fisher information is singular: the record does not determine every state")]
     Singular,
+    /// A step took the sphere's radius beyond the largest one searched (a bounded fit).
+    #[error(
+        "the fit grew the sphere to {radius} m, beyond the largest radius searched ({largest} m)"
+    )]
+    BeyondRadius {
+        /// The radius the accepted step reached (m).
+        radius: f64,
+        /// The largest radius searched (m).
+        largest: f64,
+    },
 }
 
 /// The record a fit reads: the sensor's poses, the measurements and 1/σ per receiver. A missing
@@ -303,6 +313,20 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     seed: &SVector<f64, N>,
     max_iterations: usize,
 ) -> Result<Fit<N>, RefineError> {
+    fit_bounded(system, record, seed, max_iterations, f64::INFINITY)
+}
+
+/// [`fit_within`], given up ([`RefineError::BeyondRadius`]) as soon as an accepted step takes
+/// the sphere's radius beyond `largest_radius`: the bank's fits of its grid cells, which keep
+/// only fits within the radii they search. Until that happens it takes the same steps as
+/// [`fit_within`].
+pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+    system: &S,
+    record: &Record<'_, M>,
+    seed: &SVector<f64, N>,
+    max_iterations: usize,
+    largest_radius: f64,
+) -> Result<Fit<N>, RefineError> {
     let measured: Vec<Row<M>> = record.measured().collect();
     let mut x = *seed;
     // A seed whose object touches the probe at some row (a filter's estimate a little too
@@ -360,6 +384,12 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             Some(c) if c <= current && predicted_reduction > 0.0 => {
                 let rho = (current - c) / predicted_reduction;
                 x = trial;
+                if x[radius] > largest_radius {
+                    return Err(RefineError::BeyondRadius {
+                        radius: x[radius],
+                        largest: largest_radius,
+                    });
+                }
                 (a, g, current, _) = normal_equations(system, record, &measured, &x)
                     .map_err(RefineError::SeedOutsideDomain)?;
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);

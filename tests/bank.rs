@@ -325,8 +325,12 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     let candidates = starts_of(&scenario, &[given, mirror]);
     assert_eq!(candidates.len(), 8);
     let screened: Vec<_> = candidates.iter().filter(|c| c.screened.is_some()).collect();
-    // Measured: 5 of the 6 grid starts, two about 10⁸ nats behind and three whose fits failed.
-    assert_eq!(screened.len(), 5);
+    // Measured: the mirror image, whose fit failed (it grew the sphere beyond the radii
+    // searched), and 5 of the 6 grid starts, two about 10⁸ nats behind and three whose fits
+    // failed. `initial` is never screened.
+    assert_eq!(screened.len(), 6);
+    assert!(screened.iter().all(|c| c.start.origin != Origin::Initial));
+    assert!(screened.iter().any(|c| c.start.origin == Origin::Mirror));
     assert!(screened.iter().all(|c| c.start.origin == Origin::Grid
         && matches!(c.screened, Some(Screened::Behind(d)) if d > 1e6)
         || c.screened == Some(Screened::NoFit)));
@@ -349,8 +353,9 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     assert_eq!(a.log_likelihood.to_bits(), b.log_likelihood.to_bits());
     assert_eq!(a.last, b.last);
     // Every screened start's filter, run anyway, is dropped by the bank's own pruning, far behind
-    // (measured: at rows 625 to 1,499 of 2,501; a fit that failed leaves its cell's wide start,
-    // whose filter takes longest to fall behind).
+    // (measured: the grid's at rows 625 to 1,499 of 2,501; a fit that failed leaves its cell's
+    // wide start, whose filter takes longest to fall behind), or merged into a better one (the
+    // mirror image's, which converges onto the winner at row 2,000).
     for c in &screened {
         let outcome = unscreened
             .outcomes

@@ -333,3 +333,41 @@ fn sweep_refine_adds_the_refined_columns_and_the_bound() {
     }
     assert_eq!(count, 3);
 }
+
+/// The bank's bounded fit takes the fit's own steps while the radius stays within its bound
+/// (the same bits as `fit_within`), and gives up at the first step beyond it.
+#[test]
+fn a_bounded_fit_is_the_fit_until_its_radius_leaves_the_bound() {
+    use elocate::refine::{self, Record, RefineError};
+    use elocate::scene::SphereSystem;
+    use elocate::world::dead_reckon;
+    use nalgebra::SVector;
+
+    let scenario = load("scenarios/sphere.toml", &[]);
+    let experiment = elocate::pipeline::load_experiment(&scenario, None).unwrap();
+    let system = SphereSystem::new(scenario.measurement_model::<3>().unwrap());
+    let poses = dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
+    let rows: Vec<usize> = (0..experiment.t.len()).step_by(20).collect();
+    let record = Record {
+        poses: &poses,
+        experiment: &experiment,
+        inv_sd: SVector::<f64, 3>::from_fn(|i, _| 1.0 / scenario.filter.measurement_sd[i]),
+        rows: Some(&rows),
+    };
+    // From a seed 2 cm off and a radius 1 cm too small (the truth: 0.257 m, 0.294 rad, 3.05 cm).
+    let seed = SVector::<f64, 3>::new(0.24, 0.32, 0.02);
+    let free = refine::fit_within(&system, &record, &seed, 8).unwrap();
+    let bounded = refine::fit_bounded(&system, &record, &seed, 8, 0.1).unwrap();
+    assert_eq!(free.x0, bounded.x0);
+    assert_eq!(free.cost.to_bits(), bounded.cost.to_bits());
+    assert_eq!(free.iterations, bounded.iterations);
+    // In 8 iterations the fit grows the radius from 2 cm towards 3.05 cm (measured: 2.62 cm);
+    // a bound of 2.2 cm stops it.
+    assert!(free.x0[2] > 0.024, "fitted radius {}", free.x0[2]);
+    match refine::fit_bounded(&system, &record, &seed, 8, 0.022) {
+        Err(RefineError::BeyondRadius { radius, largest }) => {
+            assert!(radius > 0.022 && largest == 0.022, "{radius} beyond {largest}");
+        }
+        other => panic!("expected BeyondRadius, got {other:?}"),
+    }
+}
