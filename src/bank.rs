@@ -643,9 +643,8 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             .collect()
     };
     // The given starts other than `initial` (its mirror image) are fitted beside the cells.
-    let (fitted, given_fits): (Vec<Fitted<N>>, Vec<Option<(f64, usize)>>) = rayon::join(
-        grid_fits,
-        || {
+    let (fitted, given_fits): (Vec<Fitted<N>>, Vec<Option<(f64, usize)>>) =
+        rayon::join(grid_fits, || {
             given
                 .par_iter()
                 .map(|start| match start.origin {
@@ -662,8 +661,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     .map(|fit| (fit.cost, fit.rows)),
                 })
                 .collect()
-        },
-    );
+        });
     let measured = source.counts().measured_rows;
     let best = fitted
         .iter()

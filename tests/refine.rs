@@ -366,7 +366,10 @@ fn a_bounded_fit_is_the_fit_until_its_radius_leaves_the_bound() {
     assert!(free.x0[2] > 0.024, "fitted radius {}", free.x0[2]);
     match refine::fit_bounded(&system, &record, &seed, 8, 0.022) {
         Err(RefineError::BeyondRadius { radius, largest }) => {
-            assert!(radius > 0.022 && largest == 0.022, "{radius} beyond {largest}");
+            assert!(
+                radius > 0.022 && largest == 0.022,
+                "{radius} beyond {largest}"
+            );
         }
         other => panic!("expected BeyondRadius, got {other:?}"),
     }
