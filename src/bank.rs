@@ -7,11 +7,11 @@
 //! object can be seen from the path is scored by the record's whitened residuals through the
 //! dead-reckoned motion (one model evaluation per cell on a subsample of rows), with the object's
 //! size fitted per cell. The best cells are refined by a static-world fit, and a cell whose fit
-//! lies [`SCREEN_NATS`] behind the best fit is screened out before any filter runs; so is the
-//! mirror image, fitted from its own start beside the cells (the scenario's `initial` always
-//! runs). The filters then run side by side over the record; a hypothesis that falls
-//! [`PRUNE_NATS`] behind the best, or that has converged onto a better one, is dropped. Generic
-//! over any [`StaticWorld`]; it knows nothing about electrodes.
+//! lies [`SCREEN_NATS`] behind the best fit is screened out before any filter runs (the
+//! scenario's `initial` and its mirror image always run). The filters then run side by side
+//! over the record; a hypothesis that falls [`PRUNE_NATS`] behind the best, or that has
+//! converged onto a better one, is dropped. Generic over any [`StaticWorld`]; it knows nothing
+//! about electrodes.
 
 use crate::error::Error;
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
@@ -381,10 +381,9 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// base + δw with `base_sd`. As many of the best cells as the grid's share of `size`, at least
 /// 1.5 cells apart, are then each fitted by a few LM iterations over some of the scored rows;
 /// the grid's starts move to their fits, and the [`screen`] ranks the fits by their cost and
-/// decides which of them run. The scenario's `initial` always runs. Its mirror image is fitted
-/// from its own start beside the cells and screened by the same [`verdict`], against the best
-/// of all the fits; its filter, when it runs, starts at the mirror image itself (all the given
-/// starts run when no grid can be made).
+/// decides which of them run. The given starts always run (all the starts, when no grid can be
+/// made): a fit from a poor first estimate can stop far from where its filter goes, and on an
+/// axial probe the mirror image of the winner ties with it exactly.
 #[allow(clippy::too_many_arguments)]
 pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
@@ -599,88 +598,43 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         inv_sd: *inv_sd,
         rows: Some(&scored),
     };
-    let grid_fits = || -> Vec<Fitted<N>> {
-        picked
-            .par_iter()
-            .map(|(cell, a, u)| {
-                let mut x = with_object(&far, o, cell, a.abs());
-                if let Some(c) = contrast {
-                    x[c] = if *a < 0.0 { 1.0 } else { -0.5 };
-                }
-                for (c, &i) in others.iter().enumerate() {
-                    x[i] += u[1 + c];
-                }
-                match refine::fit_bounded(
-                    system,
-                    &record,
-                    &x,
-                    CELL_ITERATIONS,
-                    spread.radius_range.1,
-                ) {
-                    Ok(fit) if fit.x0[o + 2] <= spread.radius_range.1 => Fitted {
-                        start: Start::from_fit(system, &fit, Origin::Grid),
-                        fit: Some((fit.cost, fit.rows)),
-                        center: system.center(&fit.x0),
-                    },
-                    _ => {
-                        let mut sd = *base_sd;
-                        sd[o] = 0.6 * h;
-                        sd[o + 1] = (0.6 * h / cell.norm().max(h)).min(0.5);
-                        sd[o + 2] = (0.5 * a.abs()).clamp(2e-3, 1e-2);
-                        let start = Start {
-                            x,
-                            sd,
-                            origin: Origin::Grid,
-                        };
-                        Fitted {
-                            start,
-                            fit: None,
-                            center: *cell,
-                        }
+    let fitted: Vec<Fitted<N>> = picked
+        .par_iter()
+        .map(|(cell, a, u)| {
+            let mut x = with_object(&far, o, cell, a.abs());
+            if let Some(c) = contrast {
+                x[c] = if *a < 0.0 { 1.0 } else { -0.5 };
+            }
+            for (c, &i) in others.iter().enumerate() {
+                x[i] += u[1 + c];
+            }
+            match refine::fit_bounded(system, &record, &x, CELL_ITERATIONS, spread.radius_range.1) {
+                Ok(fit) => Fitted {
+                    start: Start::from_fit(system, &fit, Origin::Grid),
+                    fit: Some((fit.cost, fit.rows)),
+                    center: system.center(&fit.x0),
+                },
+                _ => {
+                    let mut sd = *base_sd;
+                    sd[o] = 0.6 * h;
+                    sd[o + 1] = (0.6 * h / cell.norm().max(h)).min(0.5);
+                    sd[o + 2] = (0.5 * a.abs()).clamp(2e-3, 1e-2);
+                    let start = Start {
+                        x,
+                        sd,
+                        origin: Origin::Grid,
+                    };
+                    Fitted {
+                        start,
+                        fit: None,
+                        center: *cell,
                     }
                 }
-            })
-            .collect()
-    };
-    // The given starts other than `initial` (its mirror image) are fitted beside the cells.
-    let (fitted, given_fits): (Vec<Fitted<N>>, Vec<Option<(f64, usize)>>) =
-        rayon::join(grid_fits, || {
-            given
-                .par_iter()
-                .map(|start| match start.origin {
-                    Origin::Initial => None,
-                    _ => refine::fit_bounded(
-                        system,
-                        &record,
-                        &start.x,
-                        CELL_ITERATIONS,
-                        spread.radius_range.1,
-                    )
-                    .ok()
-                    .filter(|fit| fit.x0[o + 2] <= spread.radius_range.1)
-                    .map(|fit| (fit.cost, fit.rows)),
-                })
-                .collect()
-        });
-    let measured = source.counts().measured_rows;
-    let best = fitted
-        .iter()
-        .filter_map(|f| f.fit)
-        .chain(given_fits.iter().flatten().copied())
-        .map(|(cost, _)| cost)
-        .reduce(f64::min);
-    let mut candidates: Vec<Candidate<N>> = given
-        .iter()
-        .zip(&given_fits)
-        .map(|(&start, fit)| Candidate {
-            start,
-            screened: match start.origin {
-                Origin::Initial => None,
-                _ => verdict(*fit, best, measured),
-            },
+            }
         })
         .collect();
-    candidates.extend(screen(fitted, count, best, measured));
+    let mut candidates = unscreened(given);
+    candidates.extend(screen(fitted, count, source.counts().measured_rows));
     candidates
 }
 
@@ -693,15 +647,19 @@ struct Fitted<const N: usize> {
 }
 
 /// The `count` best grid starts by the cost of their fits, [`DISTINCT_FITS`] apart, with the
-/// screen's [`verdict`] on each.
+/// screen's verdict on each: a fit more than [`SCREEN_NATS`] behind the best one is not run,
+/// nor is a failed fit when another succeeded. A fit's deficit is ½ Δ(Σ|r|²) scaled from its
+/// rows to the record's `measured` rows: the whole record's log-likelihood deficit of a static
+/// world. (The filter that starts at a fit follows it, and the old bank dropped the filters of
+/// such fits at its first pruning: measured 10⁸ nats behind on the bundled corner record.)
 fn screen<const N: usize>(
     mut fitted: Vec<Fitted<N>>,
     count: usize,
-    best: Option<f64>,
     measured: usize,
 ) -> Vec<Candidate<N>> {
     let cost = |f: &Fitted<N>| f.fit.map_or(f64::INFINITY, |(cost, _)| cost);
     fitted.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
+    let best = fitted.first().and_then(|f| f.fit).map(|(cost, _)| cost);
     let mut kept: Vec<Fitted<N>> = Vec::new();
     for f in fitted {
         if kept.len() >= count {
@@ -715,29 +673,21 @@ fn screen<const N: usize>(
         }
     }
     kept.into_iter()
-        .map(|f| Candidate {
-            start: f.start,
-            screened: verdict(f.fit, best, measured),
+        .map(|f| {
+            let screened = match (f.fit, best) {
+                (Some((c, rows)), Some(best)) => {
+                    let deficit = 0.5 * (c - best) * measured.max(rows) as f64 / rows as f64;
+                    (deficit > SCREEN_NATS).then_some(Screened::Behind(deficit))
+                }
+                (None, Some(_)) => Some(Screened::NoFit),
+                (_, None) => None,
+            };
+            Candidate {
+                start: f.start,
+                screened,
+            }
         })
         .collect()
-}
-
-/// The screen's verdict on a start whose static-world fit is `fit` ((Σ|r|², rows), `None` if
-/// it failed), where the best fit's cost is `best`: not run when it lies more than
-/// [`SCREEN_NATS`] behind, nor when it failed and another fit succeeded. A fit's deficit is
-/// ½ Δ(Σ|r|²) scaled from its rows to the record's `measured` rows: the whole record's
-/// log-likelihood deficit of a static world. (The filter that starts at a fit follows it, and
-/// the old bank dropped the filters of such fits at its first pruning: measured 10⁸ nats
-/// behind on the bundled corner record.)
-fn verdict(fit: Option<(f64, usize)>, best: Option<f64>, measured: usize) -> Option<Screened> {
-    match (fit, best) {
-        (Some((c, rows)), Some(best)) => {
-            let deficit = 0.5 * (c - best) * measured.max(rows) as f64 / rows as f64;
-            (deficit > SCREEN_NATS).then_some(Screened::Behind(deficit))
-        }
-        (None, Some(_)) => Some(Screened::NoFit),
-        (_, None) => None,
-    }
 }
 
 /// The given starts, each to be run (the grid could not be made).
@@ -800,8 +750,7 @@ impl<const N: usize, const M: usize> Running<'_, N, M> {
 /// hypothesis more than [`PRUNE_NATS`] behind the leader, and still losing to it over that chunk,
 /// is dropped (the leader always runs on; nothing is dropped for its likelihood in the first
 /// quarter of the record, while filters are still converging), and one that has converged onto
-/// a better one (object centre, radius and walls within 1 mm) is merged
-/// into it. `template` supplies the sigma weights and Rm; `frames` are the rows whose posterior
+/// a better one (object centre, radius and walls within 1 mm) is merged into it. `template` supplies the sigma weights and Rm; `frames` are the rows whose posterior
 /// each outcome keeps for drawing; with `keep`, every row of each filter is kept. The outcomes
 /// come in the order of `starts` ([`judge`] ranks them).
 pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(

@@ -317,9 +317,9 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
 }
 
 /// [`fit_within`], given up ([`RefineError::BeyondRadius`]) as soon as an accepted step takes
-/// the sphere's radius beyond `largest_radius`: the bank's fits of its grid cells, which keep
-/// only fits within the radii they search. Until that happens it takes the same steps as
-/// [`fit_within`].
+/// the sphere's radius beyond `largest_radius`, or when the fit ends there (a seed beyond it
+/// that no step brought back): the bank's fits of its grid cells, which keep only fits within
+/// the radii they search. Until then it takes the same steps as [`fit_within`].
 pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
@@ -410,6 +410,12 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 nu *= 2.0;
             }
         }
+    }
+    if x[radius] > largest_radius {
+        return Err(RefineError::BeyondRadius {
+            radius: x[radius],
+            largest: largest_radius,
+        });
     }
     Ok(Fit {
         x0: x,

@@ -51,6 +51,23 @@ fn set(key: &str, value: f64) -> String {
     format!("{key}={value}")
 }
 
+/// On the conductor record of `tests/data/contrast.toml` (an axial probe, the contrast
+/// estimated) the grid's filters lose to the filter from `initial` by thousands of nats, so only
+/// the mirror image of `initial` finds the tie. A bank that screened that mirror image by its
+/// static-world fit (which fails from such a first estimate) called this record unambiguous,
+/// with a runner-up 75 nats behind: measured, and why the given starts always run.
+#[test]
+fn the_mirror_image_of_initial_finds_the_tie_the_grid_misses() {
+    let path = "tests/data/contrast.toml";
+    let output = reconstruct(path, &[], &simulated(path));
+    let search = output.search.as_ref().unwrap();
+    assert!(search.ambiguous);
+    let (_, distance, deficit) = search.runner_up.unwrap();
+    assert!(distance > 0.1, "the mirror image is {distance} m away");
+    // Measured: 4e-9 nats (the two filters are mirror images to rounding).
+    assert!(deficit.abs() < 1e-6, "mirror images fit equally: {deficit}");
+}
+
 #[test]
 fn a_symmetric_probe_started_on_the_wrong_side_is_ambiguous_with_one_hypothesis_on_the_truth() {
     // The default probe is axial: mirror images give the same currents exactly.
@@ -325,12 +342,8 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     let candidates = starts_of(&scenario, &[given, mirror]);
     assert_eq!(candidates.len(), 8);
     let screened: Vec<_> = candidates.iter().filter(|c| c.screened.is_some()).collect();
-    // Measured: the mirror image, whose fit failed (it grew the sphere beyond the radii
-    // searched), and 5 of the 6 grid starts, two about 10⁸ nats behind and three whose fits
-    // failed. `initial` is never screened.
-    assert_eq!(screened.len(), 6);
-    assert!(screened.iter().all(|c| c.start.origin != Origin::Initial));
-    assert!(screened.iter().any(|c| c.start.origin == Origin::Mirror));
+    // Measured: 5 of the 6 grid starts, two about 10⁸ nats behind and three whose fits failed.
+    assert_eq!(screened.len(), 5);
     assert!(screened.iter().all(|c| c.start.origin == Origin::Grid
         && matches!(c.screened, Some(Screened::Behind(d)) if d > 1e6)
         || c.screened == Some(Screened::NoFit)));
@@ -353,9 +366,8 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     assert_eq!(a.log_likelihood.to_bits(), b.log_likelihood.to_bits());
     assert_eq!(a.last, b.last);
     // Every screened start's filter, run anyway, is dropped by the bank's own pruning, far behind
-    // (measured: the grid's at rows 625 to 1,499 of 2,501; a fit that failed leaves its cell's
-    // wide start, whose filter takes longest to fall behind), or merged into a better one (the
-    // mirror image's, which converges onto the winner at row 2,000).
+    // (measured: at rows 625 to 1,499 of 2,501; a fit that failed leaves its cell's wide start,
+    // whose filter takes longest to fall behind).
     for c in &screened {
         let outcome = unscreened
             .outcomes
