@@ -750,9 +750,10 @@ impl<const N: usize, const M: usize> Running<'_, N, M> {
 /// hypothesis more than [`PRUNE_NATS`] behind the leader, and still losing to it over that chunk,
 /// is dropped (the leader always runs on; nothing is dropped for its likelihood in the first
 /// quarter of the record, while filters are still converging), and one that has converged onto
-/// a better one (object centre, radius and walls within 1 mm) is merged into it. `template` supplies the sigma weights and Rm; `frames` are the rows whose posterior
-/// each outcome keeps for drawing; with `keep`, every row of each filter is kept. The outcomes
-/// come in the order of `starts` ([`judge`] ranks them).
+/// a better one (object centre, radius and walls within 1 mm) is merged into it. `template`
+/// supplies the sigma weights and Rm; `frames` are the rows whose posterior each outcome keeps
+/// for drawing; with `keep`, every row of each filter is kept. The outcomes come in the order
+/// of `starts` ([`judge`] ranks them).
 pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     template: &Ukf<N, M>,

@@ -346,6 +346,12 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     if rows == 0 {
         return Err(RefineError::NoMeasurements);
     }
+    let beyond = |x: &SVector<f64, N>| {
+        (x[radius] > largest_radius).then_some(RefineError::BeyondRadius {
+            radius: x[radius],
+            largest: largest_radius,
+        })
+    };
     let mut lambda = 1e-3;
     let mut nu = 2.0;
     let mut iterations = 0;
@@ -384,11 +390,8 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             Some(c) if c <= current && predicted_reduction > 0.0 => {
                 let rho = (current - c) / predicted_reduction;
                 x = trial;
-                if x[radius] > largest_radius {
-                    return Err(RefineError::BeyondRadius {
-                        radius: x[radius],
-                        largest: largest_radius,
-                    });
+                if let Some(e) = beyond(&x) {
+                    return Err(e);
                 }
                 (a, g, current, _) = normal_equations(system, record, &measured, &x)
                     .map_err(RefineError::SeedOutsideDomain)?;
@@ -411,11 +414,8 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             }
         }
     }
-    if x[radius] > largest_radius {
-        return Err(RefineError::BeyondRadius {
-            radius: x[radius],
-            largest: largest_radius,
-        });
+    if let Some(e) = beyond(&x) {
+        return Err(e);
     }
     Ok(Fit {
         x0: x,
