@@ -7,8 +7,9 @@
 //! object can be seen from the path is scored by the record's whitened residuals through the
 //! dead-reckoned motion (one model evaluation per cell on a subsample of rows), with the object's
 //! size fitted per cell. The best cells are refined by a static-world fit, and a cell whose fit
-//! lies [`SCREEN_NATS`] behind the best fit is screened out before any filter runs (the
-//! scenario's `initial` and its mirror image always run). The filters then run side by side
+//! lies [`SCREEN_NATS`] behind the best fit is screened out before any filter runs. The
+//! scenario's `initial` and its mirror image run unless the best fit explains the record to its
+//! noise (a χ² test over up to [`GOODNESS_ROWS`] rows, [`explains`]). The filters then run side by side
 //! over the record; a hypothesis that falls [`PRUNE_NATS`] behind the best, or that has
 //! converged onto a better one, is dropped. Generic over any [`StaticWorld`]; it knows nothing
 //! about electrodes.
@@ -17,7 +18,7 @@ use crate::error::Error;
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
 use crate::filter::{FilterError, Ukf};
 use crate::model::MAX_RECEIVERS;
-use crate::model::{Pose, wrap_angle};
+use crate::model::{Pose, Sphere, wrap_angle};
 use crate::refine::{self, Record};
 use crate::scene::domain::MIN_RADIUS;
 use crate::world::{Background, PathSummary, StaticWorld, filter_row, pass_with_poses};
@@ -57,6 +58,26 @@ const CELL_ROWS: usize = 120;
 pub const SCREEN_NATS: f64 = PRUNE_NATS;
 /// Grid fits whose object centres lie within this distance (m) are one hypothesis.
 pub const DISTINCT_FITS: f64 = 1e-2;
+/// Most rows (evenly thinned) over which the best grid fit is checked against the noise.
+pub const GOODNESS_ROWS: usize = 4096;
+/// How far (in standard deviations √(2ν)) a χ² may lie above its ν = cells − N degrees of
+/// freedom and still count as noise.
+pub const GOODNESS_SIGMAS: f64 = 4.0;
+
+/// A best grid fit whose χ² lies within this many standard deviations of its expectation (but
+/// beyond [`GOODNESS_SIGMAS`]) is polished before it is judged.
+const POLISH_SIGMAS: f64 = 50.0;
+/// Most rows (evenly thinned from the goodness-of-fit rows) the polish fits.
+const POLISH_ROWS: usize = 512;
+/// LM iterations of the polish.
+const POLISH_ITERATIONS: usize = 3;
+
+/// Whether a static world's χ² over `cells` measured cells, with `states` fitted states, is
+/// what noise alone leaves: χ² ≤ ν + [`GOODNESS_SIGMAS`] √(2ν), ν = cells − states.
+pub fn explains(chi2: f64, cells: usize, states: usize) -> bool {
+    let dof = cells.saturating_sub(states) as f64;
+    dof > 0.0 && chi2 <= dof + GOODNESS_SIGMAS * (2.0 * dof).sqrt()
+}
 
 /// Where a hypothesis started from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -194,6 +215,16 @@ pub enum Screened {
     /// Its fit failed (the seed left the domain, or the record does not determine it), or grew
     /// the sphere beyond the searched radii, where another grid fit succeeded.
     NoFit,
+    /// A given start (`initial` or its mirror image) left out because the best grid fit
+    /// explains the record to its noise: χ² = Σ|(z − h)/σ|² of that static world over up to
+    /// [`GOODNESS_ROWS`] rows of the record, and the `cells` it sums, within
+    /// [`GOODNESS_SIGMAS`] standard deviations of its expectation (see [`explains`]).
+    Explained {
+        /// χ² of the best grid fit.
+        chi2: f64,
+        /// The measured cells it sums.
+        cells: usize,
+    },
 }
 
 impl Screened {
@@ -202,6 +233,7 @@ impl Screened {
         match self {
             Self::Behind(_) => "behind",
             Self::NoFit => "no fit",
+            Self::Explained { .. } => "explained",
         }
     }
 }
@@ -255,25 +287,35 @@ pub fn mirror<const N: usize>(x: &SVector<f64, N>, offset: usize) -> SVector<f64
     m
 }
 
-/// Rows with any current, evenly thinned to at most `most`, as an experiment of their own with
-/// the sensor's pose at each.
-fn scored_rows(source: &dyn Rows, most: usize) -> Result<(Experiment, Vec<Pose>), Error> {
-    let stride = source.counts().measured_rows.div_ceil(most.max(1)).max(1);
+/// Rows with any current, evenly thinned to at most `most[i]` for each i, each set as an
+/// experiment of its own with the sensor's pose at each row: one pass of the record.
+fn scored_rows<const K: usize>(
+    source: &dyn Rows,
+    most: [usize; K],
+) -> Result<[(Experiment, Vec<Pose>); K], Error> {
+    let measured_rows = source.counts().measured_rows;
+    let strides = most.map(|most| measured_rows.div_ceil(most.max(1)).max(1));
     let m = source.receivers();
-    let mut experiment = Experiment::empty(source.path(), m, false, Vec::new());
-    let mut poses = Vec::new();
+    let mut sets: [(Experiment, Vec<Pose>); K] = std::array::from_fn(|_| {
+        (
+            Experiment::empty(source.path(), m, false, Vec::new()),
+            Vec::new(),
+        )
+    });
     let mut measured = 0;
     pass_with_poses(source, &mut |_, row, pose| {
         if row.currents(m).iter().any(|v| v.is_finite()) {
-            if measured % stride == 0 {
-                experiment.push(row, 0);
-                poses.push(*pose);
+            for ((experiment, poses), stride) in sets.iter_mut().zip(strides) {
+                if measured % stride == 0 {
+                    experiment.push(row, 0);
+                    poses.push(*pose);
+                }
             }
             measured += 1;
         }
         Ok(())
     })?;
-    Ok((experiment, poses))
+    Ok(sets)
 }
 
 /// The reach of the probe: the largest distance from the sensor's reference point at which a
@@ -323,15 +365,19 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 }
 
 /// Along a scored row, without the object: the whitened residual r_k, the whitened Jacobian W_k
-/// with respect to the other states, the currents, 1/σ (zero for a missing cell), and the
-/// background of h there (the same for every cell, whose states differ only in the object).
-type RowWithout<const M: usize> = (
-    SVector<f64, M>,
-    DMatrix<f64>,
-    SVector<f64, M>,
-    SVector<f64, M>,
-    Background<M>,
-);
+/// with respect to the other states, the currents, 1/σ (zero for a missing cell), the
+/// background of h there (the same for every cell, whose states differ only in the object),
+/// the state there and the map of a first-row centre into its sensor frame.
+struct RowWithout<const N: usize, const M: usize> {
+    r: SVector<f64, M>,
+    w: DMatrix<f64>,
+    free: SVector<f64, M>,
+    weights: SVector<f64, M>,
+    background: Background<M>,
+    x: SVector<f64, N>,
+    pose: Pose,
+    to_sensor: nalgebra::Rotation2<f64>,
+}
 
 /// The whitened residual and the whitened Jacobian, with respect to the states `others`, of the
 /// record at row k for the state `x0` at the first row.
@@ -381,9 +427,13 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// base + δw with `base_sd`. As many of the best cells as the grid's share of `size`, at least
 /// 1.5 cells apart, are then each fitted by a few LM iterations over some of the scored rows;
 /// the grid's starts move to their fits, and the [`screen`] ranks the fits by their cost and
-/// decides which of them run. The given starts always run (all the starts, when no grid can be
-/// made): a fit from a poor first estimate can stop far from where its filter goes, and on an
-/// axial probe the mirror image of the winner ties with it exactly.
+/// decides which of them run. The given starts are not screened by fits of their own (a fit from
+/// a poor first estimate can stop far from where its filter goes, and on an axial probe the
+/// mirror image of the winner ties with it exactly); they run unless the best grid fit explains
+/// the record to its noise: its χ² over up to [`GOODNESS_ROWS`] rows (evenly thinned) within
+/// [`GOODNESS_SIGMAS`] standard deviations of its degrees of freedom ([`explains`]), after a
+/// polish of a few LM iterations over up to 512 of those rows when it lies within 50 of them.
+/// All the starts run when no grid can be made.
 #[allow(clippy::too_many_arguments)]
 pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
@@ -439,8 +489,11 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
 
     // The rows scored, with their measurements and 1/σ (zero for a missing cell), gathered
     // with their poses into an experiment of their own (k indexes it).
-    let Ok((experiment, poses)) = scored_rows(source, (evaluations / cells.len()).clamp(32, 4096))
-    else {
+    // The goodness-of-fit rows (see below) are gathered in the same pass.
+    let Ok([(experiment, poses), (goodness_rows, goodness_poses)]) = scored_rows(
+        source,
+        [(evaluations / cells.len()).clamp(32, 4096), GOODNESS_ROWS],
+    ) else {
         return unscreened(given);
     };
     let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> = (0..experiment.rows())
@@ -487,14 +540,24 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         }
     }
     // Along the scored rows: the whitened residual without an object and its Jacobian W_k.
-    let without: Vec<Option<RowWithout<M>>> = rows
+    let without: Vec<Option<RowWithout<N, M>>> = rows
         .iter()
         .map(|(k, z, weights)| {
-            let (r, j) = residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)?;
-            let x = system.transport(&far, &poses[*k]);
+            let pose = poses[*k];
+            let (r, w) = residual_and_jacobian(system, &far, &pose, z, weights, &others)?;
+            let x = system.transport(&far, &pose);
             let background = system.background(&x);
             let free = system.observe_beside(&background, &x)?;
-            Some((r, j, free, *weights, background))
+            Some(RowWithout {
+                r,
+                w,
+                free,
+                weights: *weights,
+                background,
+                x,
+                pose,
+                to_sensor: nalgebra::Rotation2::new(-pose.heading),
+            })
         })
         .collect();
     let a_ref = 0.1 * spread.probe_length;
@@ -507,7 +570,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let mut others_a = DMatrix::<f64>::from_diagonal(&prior);
     let mut others_b = DVector::<f64>::zeros(k_others);
     let mut rr = 0.0;
-    for (r, w, ..) in without.iter().flatten() {
+    for RowWithout { r, w, .. } in without.iter().flatten() {
         for c in 0..k_others {
             let wc = w.column(c);
             others_b[c] += (0..M).map(|m| r[m] * wc[m]).sum::<f64>();
@@ -521,22 +584,32 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let scores: Vec<Option<(f64, f64, DVector<f64>)>> = cells
         .par_iter()
         .map(|cell| {
+            // The reference sphere at the cell, in the first row's frame (as the polar state
+            // of the cell puts it).
             let x0 = with_object(&far, o, cell, a_ref);
+            let world = Vector2::new(x0[o] * x0[o + 1].cos(), x0[o] * x0[o + 1].sin());
             let dim = 1 + k_others;
             let mut a = DMatrix::<f64>::zeros(dim, dim);
             let mut b = DVector::<f64>::zeros(dim);
             a.view_mut((1, 1), (k_others, k_others))
                 .copy_from(&others_a);
             b.rows_mut(1, k_others).copy_from(&others_b);
-            for ((k, _, _), row) in rows.iter().zip(&without) {
-                let x = system.transport(&x0, &poses[*k]);
-                // Only the object's own domain rules the cell out: walls at their first
-                // estimate may cross the path without saying anything about the cell.
-                if !system.admissible(&x) {
+            for row in &without {
+                let row = row.as_ref()?;
+                let (r, w) = (&row.r, &row.w);
+                // Only the object's own domain rules the cell out (h is `None` then): walls at
+                // their first estimate may cross the path without saying anything about the
+                // cell.
+                let sphere = Sphere {
+                    center: row.to_sensor * (world - row.pose.position),
+                    radius: a_ref,
+                };
+                if !system.sphere_admissible(&row.x, &sphere) {
                     return None;
                 }
-                let (r, w, free, weights, background) = row.as_ref()?;
-                let p = (system.observe_beside(background, &x)? - free).component_mul(weights);
+                let p = (system.observe_sphere_beside(&row.background, &row.x, &sphere)?
+                    - row.free)
+                    .component_mul(&row.weights);
                 a[(0, 0)] += p.norm_squared();
                 b[0] += p.dot(r);
                 for c in 0..k_others {
@@ -633,7 +706,57 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             }
         })
         .collect();
-    let mut candidates = unscreened(given);
+    // The given starts are the search's safety net where the grid's static world falls short
+    // (a fit from them can stop far from where their filters go, so they are not screened by
+    // fits of their own). When the best grid fit explains the record to its noise, no other
+    // world can explain it much better, and the mirror image of that world is among the grid's
+    // cells: the given starts are then left out.
+    let best = fitted
+        .iter()
+        .filter_map(|f| f.fit.map(|(cost, _)| (cost, f.start.x)))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    let explained = best.and_then(|(_, x0)| {
+        let (experiment, poses) = (&goodness_rows, &goodness_poses);
+        let record = Record {
+            poses,
+            experiment,
+            inv_sd: *inv_sd,
+            rows: None,
+        };
+        let (chi2, cells) = refine::residual_cost(system, &record, &x0)?;
+        if explains(chi2, cells, N) {
+            return Some(Screened::Explained { chi2, cells });
+        }
+        // A fit of a few rows can stop short of its optimum over many: one near the noise is
+        // polished over more rows before it is judged.
+        let dof = cells.saturating_sub(N) as f64;
+        if chi2 > dof + POLISH_SIGMAS * (2.0 * dof).sqrt() {
+            return None;
+        }
+        let stride = experiment.rows().div_ceil(POLISH_ROWS).max(1);
+        let subset: Vec<usize> = (0..experiment.rows()).step_by(stride).collect();
+        let polish = Record {
+            rows: Some(&subset),
+            ..record
+        };
+        let fit = refine::fit_bounded(
+            system,
+            &polish,
+            &x0,
+            POLISH_ITERATIONS,
+            spread.radius_range.1,
+        )
+        .ok()?;
+        let (chi2, cells) = refine::residual_cost(system, &record, &fit.x0)?;
+        explains(chi2, cells, N).then_some(Screened::Explained { chi2, cells })
+    });
+    let mut candidates: Vec<Candidate<N>> = given
+        .iter()
+        .map(|&start| Candidate {
+            start,
+            screened: explained,
+        })
+        .collect();
     candidates.extend(screen(fitted, count, source.counts().measured_rows));
     candidates
 }

@@ -10,9 +10,9 @@
 //! (1.4 GB for 10⁷ rows of a corner) and a different nalgebra version.
 
 use crate::experiment::Experiment;
-use crate::model::{Pose, wrap_angle};
+use crate::model::{Pose, Sphere, wrap_angle};
 use crate::world::{Background, StaticWorld};
-use nalgebra::{Matrix2, SMatrix, SVector};
+use nalgebra::{Matrix2, Rotation2, SMatrix, SVector, Vector2};
 use rayon::prelude::*;
 
 /// Most LM iterations (accepted or rejected steps).
@@ -111,31 +111,67 @@ fn predicted<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     x0: &SVector<f64, N>,
     pose: &Pose,
 ) -> Option<SVector<f64, M>> {
-    predicted_with_background(system, x0, pose).map(|(z, _)| z)
+    predicted_with_background(system, x0, pose).map(|(z, ..)| z)
 }
 
-/// [`predicted`], and the background of h there ([`StaticWorld::background`]).
+/// [`predicted`], the background of h there ([`StaticWorld::background`]) and the state there.
 fn predicted_with_background<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     x0: &SVector<f64, N>,
     pose: &Pose,
-) -> Option<(SVector<f64, M>, Background<M>)> {
+) -> Option<(SVector<f64, M>, Background<M>, SVector<f64, N>)> {
     let x = system.transport(x0, pose);
     if !system.admissible(&x) {
         return None;
     }
     let background = system.background(&x);
-    Some((system.observe_beside(&background, &x)?, background))
+    Some((system.observe_beside(&background, &x)?, background, x))
 }
 
-/// Whether state i belongs to the object (its d, θ, a, or its contrast): moving it leaves the
-/// background of h unchanged.
-fn is_object_state<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+/// Σ_k |(z_k − h_k)/σ|² of the static world `x0` over the record's measured rows, and the
+/// number of measured cells it sums; `None` when x0 leaves the physical domain at some row.
+pub fn residual_cost<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
-    i: usize,
-) -> bool {
-    let o = system.object_offset();
-    (o..o + 3).contains(&i) || system.contrast_index() == Some(i)
+    record: &Record<'_, M>,
+    x0: &SVector<f64, N>,
+) -> Option<(f64, usize)> {
+    let measured: Vec<Row<M>> = record.measured().collect();
+    let cells = measured
+        .iter()
+        .map(|(_, _, weights)| weights.iter().filter(|w| **w != 0.0).count())
+        .sum();
+    cost(system, record, &measured, x0).ok().map(|c| (c, cells))
+}
+
+/// What the central differences of h at x0 share between rows: each state's step, and the
+/// object's centre in the first row's frame at x0 and at x0 ± the steps of d and θ.
+struct Steps<const N: usize> {
+    step: [f64; N],
+    center: Vector2<f64>,
+    /// ± along d, then ± along θ.
+    moved: [Vector2<f64>; 4],
+}
+
+impl<const N: usize> Steps<N> {
+    fn of<const M: usize, S: StaticWorld<N, M>>(system: &S, x0: &SVector<f64, N>) -> Self {
+        let o = system.object_offset();
+        let step = std::array::from_fn(|i| step(system, x0, i));
+        let moved_by = |i: usize, sign: f64| {
+            let mut x = *x0;
+            x[i] += sign * step[i];
+            system.center(&x)
+        };
+        Self {
+            step,
+            center: system.center(x0),
+            moved: [
+                moved_by(o, 1.0),
+                moved_by(o, -1.0),
+                moved_by(o + 1, 1.0),
+                moved_by(o + 1, -1.0),
+            ],
+        }
+    }
 }
 
 /// ∂h(transport(x0, pose))/∂x0 by central differences, rows whitened by 1/σ.
@@ -145,36 +181,78 @@ fn jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     pose: &Pose,
     inv_sd: &SVector<f64, M>,
 ) -> Option<SMatrix<f64, M, N>> {
-    let background = system.background(&system.transport(x0, pose));
-    jacobian_beside(system, x0, pose, inv_sd, &background)
+    let x = system.transport(x0, pose);
+    let background = system.background(&x);
+    jacobian_beside(
+        system,
+        x0,
+        &Steps::of(system, x0),
+        pose,
+        &x,
+        inv_sd,
+        &background,
+    )
 }
 
-/// [`jacobian`] given the background of h at transport(x0, pose): the columns of the object's
-/// states, which do not move it, reuse it.
+/// [`jacobian`] given the steps of x0, the state `x` = transport(x0, pose) and the background of
+/// h there. The object is moved as a sphere in x's sensor frame (its centres at the first row
+/// mapped through the pose), beside that background; the other states (the walls) are moved
+/// through [`StaticWorld::transport`] with the object left where it is.
 fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     x0: &SVector<f64, N>,
+    steps: &Steps<N>,
     pose: &Pose,
+    x: &SVector<f64, N>,
     inv_sd: &SVector<f64, M>,
     background: &Background<M>,
 ) -> Option<SMatrix<f64, M, N>> {
+    let o = system.object_offset();
+    let to_sensor = Rotation2::new(-pose.heading);
+    let sphere_at = |center: &Vector2<f64>, radius: f64| Sphere {
+        center: to_sensor * (center - pose.position),
+        radius,
+    };
+    let a = x0[o + 2];
+    let sphere = sphere_at(&steps.center, a);
     let mut j = SMatrix::<f64, M, N>::zeros();
     for i in 0..N {
-        let h = step(system, x0, i);
-        let (mut plus, mut minus) = (*x0, *x0);
-        plus[i] += h;
-        minus[i] -= h;
-        let (xp, xm) = (
-            system.transport(&plus, pose),
-            system.transport(&minus, pose),
-        );
-        let (zp, zm) = if is_object_state(system, i) {
+        let h = steps.step[i];
+        let (zp, zm) = if i == o || i == o + 1 {
+            let k = 2 * (i - o);
             (
-                system.observe_beside(background, &xp)?,
-                system.observe_beside(background, &xm)?,
+                system.observe_sphere_beside(background, x, &sphere_at(&steps.moved[k], a))?,
+                system.observe_sphere_beside(background, x, &sphere_at(&steps.moved[k + 1], a))?,
+            )
+        } else if i == o + 2 {
+            let (mut plus, mut minus) = (sphere, sphere);
+            plus.radius += h;
+            minus.radius -= h;
+            (
+                system.observe_sphere_beside(background, x, &plus)?,
+                system.observe_sphere_beside(background, x, &minus)?,
             )
         } else {
-            (system.observe(&xp)?, system.observe(&xm)?)
+            let (mut plus, mut minus) = (*x0, *x0);
+            plus[i] += h;
+            minus[i] -= h;
+            // The contrast belongs to the object (the background stays); the walls do not.
+            let (xp, xm, beside) = if system.contrast_index() == Some(i) {
+                let (mut xp, mut xm) = (*x, *x);
+                xp[i] = plus[i];
+                xm[i] = minus[i];
+                (xp, xm, background)
+            } else {
+                (
+                    system.transport(&plus, pose),
+                    system.transport(&minus, pose),
+                    &None,
+                )
+            };
+            (
+                system.observe_sphere_beside(beside, &xp, &sphere)?,
+                system.observe_sphere_beside(beside, &xm, &sphere)?,
+            )
         };
         j.set_column(i, &((zp - zm).component_mul(inv_sd) / (2.0 * h)));
     }
@@ -219,6 +297,7 @@ fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>
     x0: &SVector<f64, N>,
 ) -> Result<(SMatrix<f64, N, N>, SVector<f64, N>, f64, usize), usize> {
     type Sums<const N: usize> = (SMatrix<f64, N, N>, SVector<f64, N>, f64);
+    let steps = Steps::of(system, x0);
     let partial: Vec<Result<Sums<N>, usize>> = rows
         .par_chunks(CHUNK)
         .map(|chunk| {
@@ -227,9 +306,10 @@ fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>
             let mut total = 0.0;
             for (k, z, weights) in chunk {
                 let pose = &record.poses[*k];
-                let (zc, background) = predicted_with_background(system, x0, pose).ok_or(*k)?;
+                let (zc, background, x) = predicted_with_background(system, x0, pose).ok_or(*k)?;
                 let r = (z - zc).component_mul(weights);
-                let j = jacobian_beside(system, x0, pose, weights, &background).ok_or(*k)?;
+                let j = jacobian_beside(system, x0, &steps, pose, &x, weights, &background)
+                    .ok_or(*k)?;
                 a += j.transpose() * j;
                 g += j.transpose() * r;
                 total += r.norm_squared();

@@ -7,7 +7,7 @@
 use crate::error::Error;
 use crate::experiment::{Row, Rows, pass_with_next};
 use crate::filter::{FilterError, Innovation, Prediction, System, Ukf};
-use crate::model::{Pose, unicycle_step};
+use crate::model::{Pose, Sphere, unicycle_step};
 use crate::scene::Control;
 use nalgebra::{SMatrix, SVector, Vector2};
 
@@ -51,11 +51,45 @@ pub trait StaticWorld<const N: usize, const M: usize>: System<N, M, Control = Co
         self.observe(x)
     }
 
+    /// h at the state `x` with its object replaced by `sphere` (centre in x's sensor frame),
+    /// given the [`StaticWorld::background`] of `x` (`None`: made afresh); `None` where h cannot
+    /// be evaluated. The same numbers as [`StaticWorld::observe_beside`] at the polar state of
+    /// `sphere` (the default goes through it), up to the rounding of that polar form: for many
+    /// spheres along one row, with no trigonometry per sphere.
+    fn observe_sphere_beside(
+        &self,
+        background: &Background<M>,
+        x: &SVector<f64, N>,
+        sphere: &Sphere,
+    ) -> Option<SVector<f64, M>> {
+        self.observe_beside(background, &with_sphere(self, x, sphere))
+    }
+
+    /// [`StaticWorld::admissible`] for the state `x` with its object replaced by `sphere`.
+    fn sphere_admissible(&self, x: &SVector<f64, N>, sphere: &Sphere) -> bool {
+        self.admissible(&with_sphere(self, x, sphere))
+    }
+
     /// The object's centre in the sensor frame of the state `x`.
     fn center(&self, x: &SVector<f64, N>) -> Vector2<f64> {
         let o = self.object_offset();
         Vector2::new(x[o] * x[o + 1].cos(), x[o] * x[o + 1].sin())
     }
+}
+
+/// The state `x` with its object replaced by `sphere` (centre in x's sensor frame), in polar form.
+fn with_sphere<const N: usize, const M: usize, S: StaticWorld<N, M> + ?Sized>(
+    system: &S,
+    x: &SVector<f64, N>,
+    sphere: &Sphere,
+) -> SVector<f64, N> {
+    let o = system.object_offset();
+    let mut polar = *x;
+    let c = sphere.center;
+    polar[o] = c.norm();
+    polar[o + 1] = c.y.atan2(c.x);
+    polar[o + 2] = sphere.radius;
+    polar
 }
 
 /// What h at states that differ only in their object can share: for a corner, the wall term of

@@ -342,11 +342,21 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     let candidates = starts_of(&scenario, &[given, mirror]);
     assert_eq!(candidates.len(), 8);
     let screened: Vec<_> = candidates.iter().filter(|c| c.screened.is_some()).collect();
-    // Measured: 5 of the 6 grid starts, two about 10⁸ nats behind and three whose fits failed.
-    assert_eq!(screened.len(), 5);
-    assert!(screened.iter().all(|c| c.start.origin == Origin::Grid
-        && matches!(c.screened, Some(Screened::Behind(d)) if d > 1e6)
-        || c.screened == Some(Screened::NoFit)));
+    // Measured: 5 of the 6 grid starts, two about 10⁸ nats behind and three whose fits failed,
+    // and the two given starts, since the best grid fit explains the record to its noise
+    // (χ² 7,574 over 7,503 cells: 0.63 σ above its expectation).
+    assert_eq!(screened.len(), 7);
+    for c in &screened {
+        match (c.start.origin, c.screened) {
+            (Origin::Grid, Some(Screened::Behind(d))) => assert!(d > 1e6, "{d}"),
+            (Origin::Grid, Some(Screened::NoFit)) => {}
+            (Origin::Initial | Origin::Mirror, Some(Screened::Explained { chi2, cells })) => {
+                assert_eq!(cells, 7503);
+                assert!(bank::explains(chi2, cells, 6), "χ² {chi2}");
+            }
+            other => panic!("unexpected screen {other:?}"),
+        }
+    }
 
     let frames = elocate::experiment::frame_rows(rows, 200);
     let side_by_side = |starts: &[Start<6>]| {
@@ -365,9 +375,11 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     assert_eq!(a.start, b.start);
     assert_eq!(a.log_likelihood.to_bits(), b.log_likelihood.to_bits());
     assert_eq!(a.last, b.last);
-    // Every screened start's filter, run anyway, is dropped by the bank's own pruning, far behind
-    // (measured: at rows 625 to 1,499 of 2,501; a fit that failed leaves its cell's wide start,
-    // whose filter takes longest to fall behind).
+    // Every screened start's filter, run anyway, is dropped by the bank's own pruning before the
+    // end. The grid's are far behind (measured: at rows 625 to 1,499 of 2,501; a fit that
+    // failed leaves its cell's wide start, whose filter takes longest to fall behind). The given
+    // ones never come near the winner: `initial` is dropped 1,506 nats behind at row 1,625, and
+    // its mirror image merges into the winner at row 2,000, 493 nats behind.
     for c in &screened {
         let outcome = unscreened
             .outcomes
@@ -376,7 +388,16 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
             .unwrap();
         let (row, _) = outcome.pruned_at.expect("pruned");
         assert!(row + 1 < rows, "pruned at row {row}");
-        assert!(outcome.log_likelihood < a.log_likelihood - bank::PRUNE_NATS);
+        let margin = match c.start.origin {
+            Origin::Grid => bank::PRUNE_NATS,
+            _ => 400.0,
+        };
+        assert!(
+            outcome.log_likelihood < a.log_likelihood - margin,
+            "{:?} {} nats behind",
+            c.start.origin,
+            a.log_likelihood - outcome.log_likelihood
+        );
     }
 
     // Without an object initial: one start runs, its rows streamed into the table.
@@ -411,4 +432,55 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
     assert_eq!(best.final_state, by_the_bank.last.as_slice());
     let last = output.filter().records.last().unwrap();
     assert_eq!(&last.state[..6], by_the_bank.last.as_slice());
+}
+
+/// The goodness-of-fit rule that lets the bank leave the given starts out, against its closed
+/// form: χ² ≤ ν + 4 √(2ν) with ν = cells − states.
+#[test]
+fn explains_is_chi_squared_within_four_standard_deviations() {
+    use elocate::bank::explains;
+    // ν = 100: the bound is 100 + 4 √200 = 156.5685.
+    assert!(explains(156.56, 106, 6));
+    assert!(!explains(156.58, 106, 6));
+    assert!(explains(0.0, 106, 6));
+    // No degrees of freedom left: nothing is explained.
+    assert!(!explains(0.0, 6, 6));
+    assert!(!explains(0.0, 3, 6));
+}
+
+/// The rule accepts what noise alone leaves and rejects a world 2 mm off: on the bundled corner
+/// record (simulated with noise of the filter's σ), the true static world's χ² over every row
+/// is within its bound, and a sphere moved 2 mm farther is not.
+#[test]
+fn the_true_world_explains_its_record_and_one_two_millimetres_off_does_not() {
+    use elocate::bank::explains;
+    use elocate::refine::{Record, residual_cost};
+    use elocate::scene::CornerSystem;
+    use nalgebra::SVector;
+
+    let scenario = load("scenarios/corner.toml", &[]);
+    let experiment = elocate::pipeline::load_experiment(&scenario, None).unwrap();
+    let system = CornerSystem::new(scenario.measurement_model::<3>().unwrap());
+    let inv_sd = SVector::<f64, 3>::from_fn(|i, _| 1.0 / scenario.filter.measurement_sd[i]);
+    let poses = elocate::world::dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
+    let record = Record {
+        poses: &poses,
+        experiment: &experiment,
+        inv_sd,
+        rows: None,
+    };
+    let truth = SVector::<f64, 6>::from_column_slice(scenario.truth.as_ref().unwrap());
+    let (chi2, cells) = residual_cost(&system, &record, &truth).unwrap();
+    assert_eq!(cells, 7503);
+    // Measured: χ² = 7,432, 0.53 σ below ν = 7,497.
+    assert!(explains(chi2, cells, 6), "χ² {chi2}");
+    assert!(
+        (chi2 - 7497.0).abs() < 2.0 * (2.0 * 7497.0_f64).sqrt(),
+        "χ² {chi2}"
+    );
+    let mut off = truth;
+    off[3] += 2e-3;
+    let (chi2, _) = residual_cost(&system, &record, &off).unwrap();
+    // Measured: 2.8 × 10⁶.
+    assert!(!explains(chi2, cells, 6), "χ² {chi2}");
 }

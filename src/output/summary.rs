@@ -545,8 +545,15 @@ pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) 
                     if let Some(screened) = h.screened {
                         let mut reason = Map::new();
                         reason.insert("reason".into(), json!(screened.name()));
-                        if let Screened::Behind(deficit) = screened {
-                            reason.insert("deficit".into(), json!(deficit));
+                        match screened {
+                            Screened::Behind(deficit) => {
+                                reason.insert("deficit".into(), json!(deficit));
+                            }
+                            Screened::Explained { chi2, cells } => {
+                                reason.insert("chi2".into(), json!(chi2));
+                                reason.insert("cells".into(), json!(cells));
+                            }
+                            Screened::NoFit => {}
                         }
                         entry.insert("screened".into(), Value::Object(reason));
                     }

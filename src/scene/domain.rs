@@ -91,9 +91,20 @@ pub fn sphere_is_clear<const M: usize>(probe: &Probe<M>, d: f64, theta: f64, a: 
         return false;
     }
     let center = Vector2::new(d * theta.cos(), d * theta.sin());
-    probe
-        .electrodes()
-        .all(|e| (center - e.position).norm() > a + e.radius)
+    sphere_center_is_clear(probe, &center, a)
+}
+
+/// [`sphere_is_clear`] for a sphere given by its centre (sensor frame) and radius.
+pub fn sphere_center_is_clear<const M: usize>(
+    probe: &Probe<M>,
+    center: &Vector2<f64>,
+    a: f64,
+) -> bool {
+    a > 0.0
+        && center.iter().all(|v| v.is_finite())
+        && probe
+            .electrodes()
+            .all(|e| (center - e.position).norm() > a + e.radius)
 }
 
 /// Projects the walls so that every electrode is at least its radius inside both:

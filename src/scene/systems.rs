@@ -6,7 +6,10 @@
 //! [`World`](crate::model::World) (κ_l from χ, if estimated).
 
 use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
-use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
+use super::domain::{
+    MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_center_is_clear,
+    sphere_is_clear,
+};
 use crate::filter::{System, observe_each, propagate_each};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
@@ -341,6 +344,40 @@ fn object_admissible<const N: usize, const M: usize>(
     in_range && sphere_is_clear(probe, x[o], x[o + 1], x[o + 2])
 }
 
+/// Whether the state `x` of `scene` with its object replaced by `sphere` is admissible
+/// ([`object_admissible`], for the sphere as given).
+fn sphere_admissible<const N: usize, const M: usize>(
+    probe: &crate::model::Probe<M>,
+    scene: &Scene,
+    x: &SVector<f64, N>,
+    sphere: &crate::model::Sphere,
+) -> bool {
+    let in_range = scene
+        .chi(x.as_slice())
+        .is_none_or(|chi| (CONTRAST_RANGE.0..=CONTRAST_RANGE.1).contains(&chi));
+    in_range && sphere_center_is_clear(probe, &sphere.center, sphere.radius)
+}
+
+/// h at the state `x` of `scene` with its object replaced by `sphere`, beside the wall term
+/// `walls` of x's walls (if the scene has walls); `None` when h cannot be evaluated.
+fn sphere_currents_beside<const N: usize, const M: usize>(
+    model: &MeasurementModel<M>,
+    scene: &Scene,
+    x: &SVector<f64, N>,
+    walls: Option<&SMatrix<f64, M, M>>,
+    sphere: &crate::model::Sphere,
+) -> Option<SVector<f64, M>> {
+    let chi = scene.chi(x.as_slice());
+    let world = crate::model::World::new(&[*sphere], scene.corner(x.as_slice()));
+    match walls {
+        Some(walls) => model.currents_beside(&world, walls, chi),
+        None => match chi {
+            Some(chi) => model.currents_with_contrast(&world, chi),
+            None => model.currents(&world),
+        },
+    }
+}
+
 /// The object part (d, θ, a) at offset `o` of a state, moved from the first row to `pose`.
 fn transport_object<const N: usize>(
     x0: &SVector<f64, N>,
@@ -384,6 +421,19 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for SphereSystem<M> {
 
     fn object_offset(&self) -> usize {
         SPHERE_OBJECT
+    }
+
+    fn observe_sphere_beside(
+        &self,
+        _background: &Background<M>,
+        x: &SVector<f64, N>,
+        sphere: &crate::model::Sphere,
+    ) -> Option<SVector<f64, M>> {
+        sphere_currents_beside(&self.model, Self::scene::<N>(), x, None, sphere)
+    }
+
+    fn sphere_admissible(&self, x: &SVector<f64, N>, sphere: &crate::model::Sphere) -> bool {
+        sphere_admissible(&self.model.probe, Self::scene::<N>(), x, sphere)
     }
 
     fn admissible(&self, x: &SVector<f64, N>) -> bool {
@@ -440,6 +490,26 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
             Some(walls) => scene_currents_beside(&self.model, Self::scene::<N>(), x, walls),
             None => System::<N, M>::observe(self, x),
         }
+    }
+
+    fn observe_sphere_beside(
+        &self,
+        background: &Background<M>,
+        x: &SVector<f64, N>,
+        sphere: &crate::model::Sphere,
+    ) -> Option<SVector<f64, M>> {
+        let scene = Self::scene::<N>();
+        match background {
+            Some(walls) => sphere_currents_beside(&self.model, scene, x, Some(walls), sphere),
+            None => {
+                let walls = scene.corner(x.as_slice()).map(|c| self.model.wall_term(&c));
+                sphere_currents_beside(&self.model, scene, x, walls.as_ref(), sphere)
+            }
+        }
+    }
+
+    fn sphere_admissible(&self, x: &SVector<f64, N>, sphere: &crate::model::Sphere) -> bool {
+        sphere_admissible(&self.model.probe, Self::scene::<N>(), x, sphere)
     }
 
     fn admissible(&self, x: &SVector<f64, N>) -> bool {
