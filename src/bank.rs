@@ -587,7 +587,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             // The reference sphere at the cell, in the first row's frame (as the polar state
             // of the cell puts it).
             let x0 = with_object(&far, o, cell, a_ref);
-            let world = Vector2::new(x0[o] * x0[o + 1].cos(), x0[o] * x0[o + 1].sin());
+            let world = system.center(&x0);
             let dim = 1 + k_others;
             let mut a = DMatrix::<f64>::zeros(dim, dim);
             let mut b = DVector::<f64>::zeros(dim);

@@ -174,28 +174,8 @@ impl<const N: usize> Steps<N> {
     }
 }
 
-/// ∂h(transport(x0, pose))/∂x0 by central differences, rows whitened by 1/σ.
-fn jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
-    system: &S,
-    x0: &SVector<f64, N>,
-    pose: &Pose,
-    inv_sd: &SVector<f64, M>,
-) -> Option<SMatrix<f64, M, N>> {
-    let x = system.transport(x0, pose);
-    let background = system.background(&x);
-    jacobian_beside(
-        system,
-        x0,
-        &Steps::of(system, x0),
-        pose,
-        &x,
-        inv_sd,
-        &background,
-    )
-}
-
-/// [`jacobian`] given the steps of x0, the state `x` = transport(x0, pose) and the background of
-/// h there. The object is moved as a sphere in x's sensor frame (its centres at the first row
+/// ∂h(transport(x0, pose))/∂x0 by central differences, rows whitened by 1/σ, given the steps of
+/// x0, the state `x` = transport(x0, pose) and the background of h there. The object is moved as a sphere in x's sensor frame (its centres at the first row
 /// mapped through the pose), beside that background; the other states (the walls) are moved
 /// through [`StaticWorld::transport`] with the object left where it is.
 fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
@@ -339,8 +319,12 @@ pub fn fisher_information<const N: usize, const M: usize, S: StaticWorld<N, M> +
 ) -> Result<SMatrix<f64, N, N>, RefineError> {
     let mut a = SMatrix::<f64, N, N>::zeros();
     let mut rows = 0;
+    let steps = Steps::of(system, x0);
     for (k, _, weights) in record.measured() {
-        let j = jacobian(system, x0, &record.poses[k], &weights)
+        let pose = &record.poses[k];
+        let x = system.transport(x0, pose);
+        let background = system.background(&x);
+        let j = jacobian_beside(system, x0, &steps, pose, &x, &weights, &background)
             .ok_or(RefineError::SeedOutsideDomain(k))?;
         a += j.transpose() * j;
         rows += 1;

@@ -3,7 +3,7 @@
 //! every electrode at least its radius inside both walls. One guard is ours: d ≥ 1 mm, so that
 //! the bearing rate V sin θ / d of SPEC §3 stays finite.
 
-use crate::model::{Corner, Probe, wrap_angle};
+use crate::model::{Corner, Probe, Sphere, wrap_angle};
 use nalgebra::Vector2;
 
 /// Smallest sphere radius a (m).
@@ -84,22 +84,10 @@ pub fn project_sphere<const M: usize>(
     moved
 }
 
-/// Whether the sphere (d, θ, a) is physical: a > 0 and clear of every electrode,
-/// |c − p_i| > a + r_i (the filter's domain adds margins to this).
-pub fn sphere_is_clear<const M: usize>(probe: &Probe<M>, d: f64, theta: f64, a: f64) -> bool {
-    if !(a > 0.0 && d.is_finite() && theta.is_finite()) {
-        return false;
-    }
-    let center = Vector2::new(d * theta.cos(), d * theta.sin());
-    sphere_center_is_clear(probe, &center, a)
-}
-
-/// [`sphere_is_clear`] for a sphere given by its centre (sensor frame) and radius.
-pub fn sphere_center_is_clear<const M: usize>(
-    probe: &Probe<M>,
-    center: &Vector2<f64>,
-    a: f64,
-) -> bool {
+/// Whether a sphere (centre in the sensor frame) is physical: a finite centre, a > 0 and clear
+/// of every electrode, |c − p_i| > a + r_i (the filter's domain adds margins to this).
+pub fn sphere_is_clear<const M: usize>(probe: &Probe<M>, sphere: &Sphere) -> bool {
+    let (center, a) = (&sphere.center, sphere.radius);
     a > 0.0
         && center.iter().all(|v| v.is_finite())
         && probe

@@ -6,10 +6,7 @@
 //! [`World`](crate::model::World) (κ_l from χ, if estimated).
 
 use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
-use super::domain::{
-    MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_center_is_clear,
-    sphere_is_clear,
-};
+use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::{System, observe_each, propagate_each};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
@@ -337,11 +334,7 @@ fn object_admissible<const N: usize, const M: usize>(
     scene: &Scene,
     x: &SVector<f64, N>,
 ) -> bool {
-    let o = scene.object;
-    let in_range = scene
-        .chi(x.as_slice())
-        .is_none_or(|chi| (CONTRAST_RANGE.0..=CONTRAST_RANGE.1).contains(&chi));
-    in_range && sphere_is_clear(probe, x[o], x[o + 1], x[o + 2])
+    sphere_admissible(probe, scene, x, &scene.sphere(x.as_slice()))
 }
 
 /// Whether the state `x` of `scene` with its object replaced by `sphere` is admissible
@@ -355,11 +348,12 @@ fn sphere_admissible<const N: usize, const M: usize>(
     let in_range = scene
         .chi(x.as_slice())
         .is_none_or(|chi| (CONTRAST_RANGE.0..=CONTRAST_RANGE.1).contains(&chi));
-    in_range && sphere_center_is_clear(probe, &sphere.center, sphere.radius)
+    in_range && sphere_is_clear(probe, sphere)
 }
 
 /// h at the state `x` of `scene` with its object replaced by `sphere`, beside the wall term
-/// `walls` of x's walls (if the scene has walls); `None` when h cannot be evaluated.
+/// `walls` of x's walls when it is made already (otherwise the model makes it, if the scene has
+/// walls: the same numbers); `None` when h cannot be evaluated.
 fn sphere_currents_beside<const N: usize, const M: usize>(
     model: &MeasurementModel<M>,
     scene: &Scene,
@@ -499,13 +493,7 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
         sphere: &crate::model::Sphere,
     ) -> Option<SVector<f64, M>> {
         let scene = Self::scene::<N>();
-        match background {
-            Some(walls) => sphere_currents_beside(&self.model, scene, x, Some(walls), sphere),
-            None => {
-                let walls = scene.corner(x.as_slice()).map(|c| self.model.wall_term(&c));
-                sphere_currents_beside(&self.model, scene, x, walls.as_ref(), sphere)
-            }
-        }
+        sphere_currents_beside(&self.model, scene, x, background.as_ref(), sphere)
     }
 
     fn sphere_admissible(&self, x: &SVector<f64, N>, sphere: &crate::model::Sphere) -> bool {
