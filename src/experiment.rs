@@ -140,15 +140,16 @@ impl<'a, R: Read> CsvRows<'a, R> {
     /// Reads the header of `text`, the bytes (or a reader) of the CSV `path`: an empty file, an
     /// unreadable header or a column named twice is an error.
     pub fn new(path: &'a Path, text: R) -> Result<Self, InputError> {
+        // Cells are trimmed of ASCII whitespace as they are read (`CsvRow::text`) rather than
+        // by the reader, which would copy every record to trim it.
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(true)
-            .trim(csv::Trim::All)
             .from_reader(text);
         let headers = reader
             .byte_headers()
             .map_err(|e| csv_error(path, e))?
             .clone();
-        if headers.is_empty() || (headers.len() == 1 && headers[0].is_empty()) {
+        if headers.is_empty() || (headers.len() == 1 && headers[0].trim_ascii().is_empty()) {
             return Err(InputError::at(
                 Location::WholeFile(path.to_path_buf()),
                 "empty file: expected a header row",
@@ -211,9 +212,10 @@ impl<'r> CsvRow<'r> {
         self.line
     }
 
-    /// The text of cell `column` (0-based); invalid UTF-8 reads as U+FFFD.
+    /// The text of cell `column` (0-based) without leading and trailing ASCII whitespace;
+    /// invalid UTF-8 reads as U+FFFD.
     pub fn text(&self, column: usize) -> &'r str {
-        let field = self.record.get(column).unwrap_or_default();
+        let field = self.record.get(column).unwrap_or_default().trim_ascii();
         std::str::from_utf8(field).unwrap_or("\u{fffd}")
     }
 
@@ -1037,5 +1039,28 @@ impl Rows for ReadAhead {
             "{}: the reading thread failed",
             self.path.display()
         )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Cells and column names are read without the ASCII whitespace around them; a cell of
+    /// whitespace alone is empty.
+    #[test]
+    fn cells_are_read_without_the_whitespace_around_them() {
+        let path = Path::new("spaced.csv");
+        let text = " t ,\tv, omega \n 1.5 ,\t-2e-3 ,   \n";
+        let mut rows = CsvRows::new(path, text.as_bytes()).unwrap();
+        assert_eq!(rows.columns(), ["t", "v", "omega"]);
+        let row = rows.next_row().unwrap().unwrap();
+        assert_eq!(row.line(), 2);
+        assert_eq!(row.cell(0), Cell::Number(1.5));
+        assert_eq!(row.cell(1), Cell::Number(-2e-3));
+        assert_eq!(row.cell(2), Cell::Empty);
+        assert!(rows.next_row().unwrap().is_none());
+        // A header of whitespace alone is an empty file.
+        assert!(CsvRows::new(path, " \t \n1\n".as_bytes()).is_err());
     }
 }

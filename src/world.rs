@@ -114,6 +114,7 @@ pub fn dead_reckon(t: &[f64], v: &[f64], omega: &[f64]) -> Vec<Pose> {
 }
 
 /// The object's (d, θ) at `pose` for a centre `world` in the first row's sensor frame.
+#[inline]
 pub fn polar_at(world: &Vector2<f64>, pose: &Pose) -> (f64, f64) {
     let c = pose.world_to_sensor(world);
     (c.norm(), c.y.atan2(c.x))

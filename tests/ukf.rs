@@ -274,3 +274,37 @@ fn the_prediction_without_its_cross_covariance_is_the_same_to_the_bit() {
         );
     }
 }
+
+/// The filter's own Cholesky factor is nalgebra's `cholesky().l()` to the bit (the same
+/// operations in the same order), on SPD matrices of mixed scales (variances from 1e-8 to 1e-1,
+/// as a corner state has them), and `None` where nalgebra's is `None`.
+#[test]
+fn the_filters_cholesky_factor_is_nalgebras_to_the_bit() {
+    use elocate::filter::cholesky_lower;
+    let scales: [f64; 6] = [1e-2, 1e-3, 1e-1, 1e-4, 1e-2, 1e-8];
+    for seed in 0..200 {
+        let a = SMatrix::<f64, 6, 6>::from_fn(|i, j| {
+            ((seed * 31 + i * 7 + j * 13) as f64 * 0.37).sin() * (scales[i] * scales[j]).sqrt()
+        });
+        let p = a * a.transpose()
+            + SMatrix::<f64, 6, 6>::from_diagonal(&(SVector::<f64, 6>::from(scales) * 1e-3));
+        let ours = cholesky_lower(&p).expect("positive definite");
+        let theirs = p.cholesky().expect("positive definite").l();
+        assert!(
+            ours.iter()
+                .zip(theirs.iter())
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "seed {seed}"
+        );
+    }
+    // Indefinite, singular and non-finite matrices have no factor.
+    let mut indefinite = SMatrix::<f64, 6, 6>::identity();
+    indefinite[(3, 3)] = -1e-12;
+    let singular = SMatrix::<f64, 6, 6>::from_element(1.0);
+    let mut not_finite = SMatrix::<f64, 6, 6>::identity();
+    not_finite[(2, 2)] = f64::NAN;
+    for p in [indefinite, singular, not_finite] {
+        assert!(p.cholesky().is_none());
+        assert!(cholesky_lower(&p).is_none());
+    }
+}

@@ -9,7 +9,7 @@ pub mod ukf;
 
 pub use sigma::{SigmaPoints, SigmaWeights};
 pub use smoother::{SmootherStep, rts_smooth};
-pub use ukf::{FilterError, Innovation, Prediction, Ukf};
+pub use ukf::{FilterError, Innovation, Prediction, Ukf, cholesky_lower};
 
 use nalgebra::{SMatrix, SVector};
 

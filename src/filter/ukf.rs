@@ -136,6 +136,36 @@ fn same_bits<const N: usize>(a: &SMatrix<f64, N, N>, b: &SMatrix<f64, N, N>) -> 
         .all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
+/// The lower Cholesky factor L of a symmetric positive definite P (its lower triangle read), or
+/// `None` when a pivot is not positive. The same operations in the same order as nalgebra's
+/// `P.cholesky().l()` (column j less l_jk times column k for k < j, then the square root of the
+/// pivot and a division by it), so the same matrix to the bit; plain loops over a fixed N, which
+/// the compiler unrolls.
+pub fn cholesky_lower<const N: usize>(p: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    let mut l = *p;
+    for j in 0..N {
+        for k in 0..j {
+            let factor = l[(j, k)];
+            for i in j..N {
+                l[(i, j)] -= factor * l[(i, k)];
+            }
+        }
+        let pivot = l[(j, j)];
+        if pivot.is_nan() || pivot <= 0.0 {
+            return None;
+        }
+        let root = pivot.sqrt();
+        l[(j, j)] = root;
+        for i in j + 1..N {
+            l[(i, j)] /= root;
+        }
+        for i in 0..j {
+            l[(i, j)] = 0.0;
+        }
+    }
+    Some(l)
+}
+
 fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
     m.iter().all(|v| v.is_finite())
 }
@@ -188,8 +218,8 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
         if !all_finite(&self.p) {
             return Err(FilterError::CovarianceNotFinite(which));
         }
-        if let Some(cholesky) = self.p.cholesky() {
-            return Ok(cholesky.l());
+        if let Some(l) = cholesky_lower(&self.p) {
+            return Ok(l);
         }
         let mut symmetric = self.p;
         symmetrize(&mut symmetric);
@@ -211,10 +241,10 @@ impl<const N: usize, const M: usize> Ukf<N, M> {
             for i in 0..N {
                 trial[(i, i)] += jitter * scales[i];
             }
-            if let Some(cholesky) = trial.cholesky() {
+            if let Some(l) = cholesky_lower(&trial) {
                 self.p = trial;
                 self.repairs += 1;
-                return Ok(cholesky.l());
+                return Ok(l);
             }
             jitter *= 10.0;
         }

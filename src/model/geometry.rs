@@ -15,6 +15,7 @@ pub struct Electrode {
 
 impl Electrode {
     /// An electrode centred at (x, y) with radius r.
+    #[inline]
     pub fn new(x: f64, y: f64, radius: f64) -> Self {
         Self {
             position: Vector2::new(x, y),
@@ -44,6 +45,7 @@ impl<const M: usize> Probe<M> {
     }
 
     /// Electrode i (0 is the emitter).
+    #[inline]
     pub fn electrode(&self, i: usize) -> &Electrode {
         if i == 0 {
             &self.emitter
@@ -53,6 +55,7 @@ impl<const M: usize> Probe<M> {
     }
 
     /// All M + 1 electrodes, E0 first.
+    #[inline]
     pub fn electrodes(&self) -> impl Iterator<Item = &Electrode> + '_ {
         std::iter::once(&self.emitter).chain(self.receivers.iter())
     }
@@ -106,6 +109,7 @@ pub struct Sphere {
 
 impl Sphere {
     /// The sphere of the state (d, θ, a): c = (d cos θ, d sin θ).
+    #[inline]
     pub fn from_polar(d: f64, theta: f64, radius: f64) -> Self {
         Self {
             center: Vector2::new(d * theta.cos(), d * theta.sin()),
@@ -128,16 +132,19 @@ pub struct Corner {
 
 impl Corner {
     /// Rot(θc), sensor frame to corner frame.
+    #[inline]
     pub fn rotation(&self) -> Rotation2<f64> {
         Rotation2::new(self.theta_c)
     }
 
     /// P = Rot(θc) p: a sensor-frame point in the corner frame.
+    #[inline]
     pub fn to_corner_frame(&self, p: &Vector2<f64>) -> Vector2<f64> {
         self.rotation() * p
     }
 
     /// The inverse map, corner frame to sensor frame: p = Rot(−θc) P.
+    #[inline]
     pub fn to_sensor_frame(&self, p: &Vector2<f64>) -> Vector2<f64> {
         Rotation2::new(-self.theta_c) * p
     }
@@ -185,6 +192,7 @@ impl World {
     ///
     /// # Panics
     /// With more than [`MAX_SPHERES`] spheres.
+    #[inline]
     pub fn new(spheres: &[Sphere], corner: Option<Corner>) -> Self {
         assert!(
             spheres.len() <= MAX_SPHERES,
@@ -200,6 +208,7 @@ impl World {
     }
 
     /// The spheres, in order.
+    #[inline]
     pub fn spheres(&self) -> &[Sphere] {
         &self.spheres[..self.count]
     }

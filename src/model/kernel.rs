@@ -164,9 +164,13 @@ pub fn wall_resistance<const M: usize>(
     reduce_pairs(
         p0,
         &ps,
-        |(xi, yi, off_xi, off_yi), (xj, yj, off_xj, off_yj), _| {
+        |(xi, yi, off_xi, off_yi), (xj, yj, off_xj, off_yj), same| {
             let sx = off_xi + off_xj;
             let sy = off_yi + off_yj;
+            if same {
+                // An electrode and its own images: dx = dy = 0, and √(s²) = |s| exactly.
+                return 1.0 / sx.abs() + 1.0 / sy.abs() + 1.0 / (sx * sx + sy * sy).sqrt();
+            }
             let dx = xi - xj;
             let dy = yi - yj;
             1.0 / (sx * sx + dy * dy).sqrt()

@@ -19,29 +19,34 @@ pub fn currents_from_resistance<const M: usize>(
     solve_spd(resistance, SVector::<f64, M>::repeat(voltage))
 }
 
-/// Solves A x = b for a small symmetric positive definite A by an in-place Cholesky
-/// factorisation A = L Lᵀ (lower triangle of A read) and two triangular solves; `None` when a
-/// pivot is not positive. Plain loops over fixed sizes: faster than the generic decomposition
-/// for the 1–8 receivers of a probe.
+/// Solves A x = b for a small symmetric positive definite A by an in-place LDLᵀ factorisation
+/// (L unit lower triangular, D diagonal; the lower triangle of A read) and two triangular
+/// solves; `None` when a pivot d_j is not positive. No square roots, and one division a column:
+/// the dependent chain through the factorisation is short, which is what a 1–8 receiver solve
+/// costs.
 pub fn solve_spd<const M: usize>(
     mut a: SMatrix<f64, M, M>,
     mut b: SVector<f64, M>,
 ) -> Option<SVector<f64, M>> {
+    // Column j of the factor: d_j = a_jj − Σ_k l_jk (l_jk d_k), l_ij = (a_ij − Σ_k l_ik (l_jk d_k)) / d_j.
+    let mut inverse_pivot = [0.0; M];
+    let mut scaled = [0.0; M];
     for j in 0..M {
         let mut pivot = a[(j, j)];
         for k in 0..j {
-            pivot -= a[(j, k)] * a[(j, k)];
+            scaled[k] = a[(j, k)] * a[(k, k)];
+            pivot -= a[(j, k)] * scaled[k];
         }
         if pivot.is_nan() || pivot <= 0.0 {
             return None;
         }
-        let l_jj = pivot.sqrt();
-        a[(j, j)] = l_jj;
-        let inverse = 1.0 / l_jj;
+        a[(j, j)] = pivot;
+        let inverse = 1.0 / pivot;
+        inverse_pivot[j] = inverse;
         for i in j + 1..M {
             let mut v = a[(i, j)];
             for k in 0..j {
-                v -= a[(i, k)] * a[(j, k)];
+                v -= a[(i, k)] * scaled[k];
             }
             a[(i, j)] = v * inverse;
         }
@@ -51,14 +56,14 @@ pub fn solve_spd<const M: usize>(
         for k in 0..i {
             v -= a[(i, k)] * b[k];
         }
-        b[i] = v / a[(i, i)];
+        b[i] = v;
     }
     for i in (0..M).rev() {
-        let mut v = b[i];
+        let mut v = b[i] * inverse_pivot[i];
         for k in i + 1..M {
             v -= a[(k, i)] * b[k];
         }
-        b[i] = v / a[(i, i)];
+        b[i] = v;
     }
     Some(b)
 }

@@ -24,6 +24,7 @@ pub const MAX_RECEIVERS: usize = kernel::MAX_ELECTRODES - 1;
 /// assert_eq!(wrap_angle(-PI), PI);
 /// assert!((wrap_angle(1.5 * PI) + 0.5 * PI).abs() < 1e-15);
 /// ```
+#[inline]
 pub fn wrap_angle(angle: f64) -> f64 {
     use std::f64::consts::PI;
     // Well inside (−π, π] the formula's ceiling is −0: the result is `angle + 0.0` exactly (a

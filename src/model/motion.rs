@@ -15,11 +15,13 @@ pub struct Pose {
 
 impl Pose {
     /// A world point expressed in the sensor frame: Rot(−ψ)(p − position).
+    #[inline]
     pub fn world_to_sensor(&self, p: &Vector2<f64>) -> Vector2<f64> {
         nalgebra::Rotation2::new(-self.heading) * (p - self.position)
     }
 
     /// A sensor-frame point expressed in the world frame: position + Rot(ψ) p.
+    #[inline]
     pub fn sensor_to_world(&self, p: &Vector2<f64>) -> Vector2<f64> {
         self.position + nalgebra::Rotation2::new(self.heading) * p
     }
@@ -29,6 +31,7 @@ impl Pose {
 /// for ω ≠ 0, X⁺ = X + (V/ω)(sin(ψ + ωΔt) − sin ψ), Y⁺ = Y − (V/ω)(cos(ψ + ωΔt) − cos ψ),
 /// ψ⁺ = ψ + ωΔt, i.e. the chord 2(V/ω) sin(ωΔt/2) along ψ + ωΔt/2; a straight line for ω = 0.
 /// Heading wrapped to (−π, π].
+#[inline]
 pub fn unicycle_step(pose: &Pose, v: f64, omega: f64, dt: f64) -> Pose {
     let psi = pose.heading;
     let turn = omega * dt;
@@ -51,6 +54,7 @@ pub fn unicycle_step(pose: &Pose, v: f64, omega: f64, dt: f64) -> Pose {
 /// states of the same θ can share them:
 /// d⁺ = d − V cos θ Δt; θ⁺ = θ + (V sin θ / max(d, d_min) − ω) Δt; a⁺ = a. The guard `min_distance`
 /// (d_min) keeps the bearing rate finite for a d at or below zero.
+#[inline]
 pub fn sphere_euler_step(
     d: f64,
     theta: f64,
@@ -68,6 +72,7 @@ pub fn sphere_euler_step(
 
 /// Euler step of the wall state (SPEC §3), with (sin θc, cos θc) given so that states of the
 /// same θc can share them: dx⁺ = dx − V cos θc Δt; dy⁺ = dy − V sin θc Δt; θc⁺ = θc + ω Δt.
+#[inline]
 pub fn corner_euler_step(
     dx: f64,
     dy: f64,

@@ -19,6 +19,10 @@
 //!   renamed stay as `.*.tmp` files.
 //! - **After [`StagedFiles::commit`] returned**: the new files are in place and durable.
 //!
+//! A staged file written as a stream (`estimates.csv`) is also synced as it grows, by a
+//! [`BackgroundSync`], so that its last fsync has only the tail left; that changes nothing of the
+//! above.
+//!
 //! A file that an earlier run wrote and this one does not (e.g. `smoothed.csv` from a run with
 //! `--smooth`) is left as it was.
 
@@ -58,6 +62,57 @@ impl Drop for StagedFiles {
             .sort_by_key(|f| std::cmp::Reverse(f.components().count()));
         for folder in &self.created {
             let _ = std::fs::remove_dir(folder);
+        }
+    }
+}
+
+/// Syncs a file's data on a thread of its own whenever asked, so that a writer can have what it
+/// has written so far made durable while it goes on writing (and its last fsync has only the
+/// tail left). Requests made while one waits are merged into it.
+#[derive(Debug)]
+pub struct BackgroundSync {
+    requests: Option<std::sync::mpsc::SyncSender<()>>,
+    worker: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+}
+
+impl BackgroundSync {
+    /// Starts the thread, with a handle of its own on `file`.
+    pub fn start(file: &std::fs::File) -> std::io::Result<Self> {
+        let file = file.try_clone()?;
+        let (requests, incoming) = std::sync::mpsc::sync_channel::<()>(1);
+        let worker = std::thread::Builder::new()
+            .name("fsync".into())
+            .spawn(move || {
+                for () in incoming {
+                    file.sync_data()?;
+                }
+                Ok(())
+            })?;
+        Ok(Self {
+            requests: Some(requests),
+            worker: Some(worker),
+        })
+    }
+
+    /// Asks for the data written so far (to the file, not to a buffer in front of it) to be
+    /// synced, without waiting.
+    pub fn request(&self) {
+        if let Some(requests) = &self.requests {
+            // Full: a sync is asked for already and will cover this. Gone: the thread stopped
+            // on an error, which `finish` returns.
+            let _ = requests.try_send(());
+        }
+    }
+
+    /// Waits for the syncs asked for and returns the first error. (The file shares its error
+    /// state with this thread's handle, so an error seen here may not be seen again by the
+    /// writer's own fsync: it must come from here.)
+    pub fn finish(mut self) -> std::io::Result<()> {
+        self.requests = None;
+        match self.worker.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err(std::io::Error::other("the fsync thread failed")),
+            None => Ok(()),
         }
     }
 }
@@ -201,6 +256,29 @@ mod tests {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .filter(|n| n.ends_with(".tmp"))
             .collect()
+    }
+
+    /// A file synced in the background while it is written keeps every byte, in order, and
+    /// the syncs report no error.
+    #[test]
+    fn a_background_sync_keeps_the_file_whole() {
+        use std::io::Write;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("grown.csv");
+        let mut file = std::fs::File::create(&path).unwrap();
+        let sync = BackgroundSync::start(&file).unwrap();
+        let mut expected = Vec::new();
+        for k in 0..2000 {
+            let line = format!("{k},{}\n", k as f64 * 0.1);
+            file.write_all(line.as_bytes()).unwrap();
+            expected.extend_from_slice(line.as_bytes());
+            if k % 100 == 0 {
+                sync.request();
+            }
+        }
+        sync.finish().unwrap();
+        file.sync_all().unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), expected);
     }
 
     #[test]

@@ -112,6 +112,7 @@ pub struct EstimatesWriter<W: Write> {
     receivers: usize,
     started: bool,
     line: CsvText,
+    written: u64,
 }
 
 impl<W: Write> EstimatesWriter<W> {
@@ -128,7 +129,18 @@ impl<W: Write> EstimatesWriter<W> {
                 text: String::with_capacity(1024),
                 number: ryu::Buffer::new(),
             },
+            written: 0,
         }
+    }
+
+    /// The bytes written so far (some may still sit in `out`'s buffer).
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    /// The output, to flush it (or more) between rows.
+    pub fn output_mut(&mut self) -> &mut W {
+        &mut self.out
     }
 
     /// Writes the row of `r`.
@@ -149,6 +161,7 @@ impl<W: Write> EstimatesWriter<W> {
             self.receivers,
             r,
         );
+        self.written += self.line.text.len() as u64;
         self.out.write_all(self.line.text.as_bytes())
     }
 
@@ -156,6 +169,28 @@ impl<W: Write> EstimatesWriter<W> {
     pub fn finish(mut self) -> std::io::Result<W> {
         self.out.flush()?;
         Ok(self.out)
+    }
+}
+
+/// How much of a [`FormattingThread`]'s output is written when its [`Durability`] is called.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Written {
+    /// This many bytes so far, after a batch (some may sit in the output's buffer).
+    SoFar(u64),
+    /// Every row, this many bytes, and the output flushed.
+    All(u64),
+}
+
+/// What a [`FormattingThread`] does to make its output durable, on its own thread: called after
+/// every batch and once after the last row, with how much is [`Written`].
+pub trait Durability<W>: Send + 'static {
+    /// Called as the output grows and once at its end.
+    fn advance(&mut self, out: &mut W, written: Written) -> std::io::Result<()>;
+}
+
+impl<W, F: FnMut(&mut W, Written) -> std::io::Result<()> + Send + 'static> Durability<W> for F {
+    fn advance(&mut self, out: &mut W, written: Written) -> std::io::Result<()> {
+        self(out, written)
     }
 }
 
@@ -168,8 +203,8 @@ pub const FORMATTED_BATCH: usize = 256;
 /// [`FORMATTED_BATCH`] through a channel of two, so that formatting the numbers (a third of a
 /// single filter's run) overlaps the estimator that makes them. The bytes are those of
 /// [`EstimatesWriter`]; an I/O error surfaces at the next batch or at [`FormattingThread::finish`].
-/// [`FormattingThread::spawn_then`] also has the thread make its output durable (fsync) once the
-/// last row is written, so that this overlaps whatever the caller does after
+/// [`FormattingThread::spawn_durable`] also has the thread make its output durable as it goes
+/// ([`Durability`]): so that this overlaps the estimator and whatever the caller does after
 /// [`FormattingThread::close`].
 pub struct FormattingThread<W: Write + Send + 'static> {
     batch: Vec<StepRecord>,
@@ -181,14 +216,14 @@ pub struct FormattingThread<W: Write + Send + 'static> {
 impl<W: Write + Send + 'static> FormattingThread<W> {
     /// Starts the thread, writing `writer`'s rows into its output.
     pub fn spawn(writer: EstimatesWriter<W>) -> std::io::Result<Self> {
-        Self::spawn_then(writer, |_| Ok(()))
+        Self::spawn_durable(writer, |_: &mut W, _: Written| Ok(()))
     }
 
-    /// [`FormattingThread::spawn`], the thread calling `then` on the flushed output after the
-    /// last row (to fsync a file, say).
-    pub fn spawn_then(
+    /// [`FormattingThread::spawn`], the thread calling `durability` on the output after every
+    /// batch and, flushed, after the last row (to fsync a file, say).
+    pub fn spawn_durable(
         writer: EstimatesWriter<W>,
-        then: fn(&mut W) -> std::io::Result<()>,
+        mut durability: impl Durability<W>,
     ) -> std::io::Result<Self> {
         let (batches, incoming) = std::sync::mpsc::sync_channel::<Vec<StepRecord>>(2);
         let (recycle, emptied) = std::sync::mpsc::channel();
@@ -203,9 +238,12 @@ impl<W: Write + Send + 'static> FormattingThread<W> {
                     batch.clear();
                     // The sink may be gone already; the buffer is then dropped.
                     let _ = recycle.send(batch);
+                    let written = writer.written();
+                    durability.advance(writer.output_mut(), Written::SoFar(written))?;
                 }
+                let written = writer.written();
                 let mut out = writer.finish()?;
-                then(&mut out)?;
+                durability.advance(&mut out, Written::All(written))?;
                 Ok(out)
             })?;
         Ok(Self {

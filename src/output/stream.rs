@@ -8,7 +8,8 @@
 //! rows at a time; the scene and the other tables follow at the end.
 
 use super::StagedFiles;
-use super::csv_files::{EstimatesWriter, FormattingThread};
+use super::atomic::BackgroundSync;
+use super::csv_files::{Durability, EstimatesWriter, FormattingThread, Written};
 use super::recording::FilterSeries;
 use super::summary::{Summary, SummaryBuilder};
 use crate::error::Error;
@@ -28,6 +29,40 @@ pub const DISPLAY_ROWS: usize = 20_000;
 
 /// Displayed rows of the filter's table sent to the recording at a time.
 pub const RECORDING_CHUNK: usize = 2048;
+
+/// A CSV's data is synced (on a thread of its own) every time this many more bytes have been
+/// written, so that the fsync after its last row, which the run waits for, has only the tail
+/// left.
+pub const WRITEBACK_BYTES: u64 = 256 * 1024;
+
+/// The durability of a streamed CSV: synced as it grows ([`WRITEBACK_BYTES`]), then fsynced
+/// whole after its last row.
+struct SyncedAsWritten {
+    synced_to: u64,
+    background: Option<BackgroundSync>,
+}
+
+impl Durability<BufWriter<File>> for SyncedAsWritten {
+    fn advance(&mut self, out: &mut BufWriter<File>, written: Written) -> std::io::Result<()> {
+        match written {
+            Written::SoFar(bytes) if bytes >= self.synced_to + WRITEBACK_BYTES => {
+                std::io::Write::flush(out)?;
+                if let Some(background) = &self.background {
+                    background.request();
+                }
+                self.synced_to = bytes;
+                Ok(())
+            }
+            Written::SoFar(_) => Ok(()),
+            Written::All(_) => {
+                if let Some(background) = self.background.take() {
+                    background.finish()?;
+                }
+                out.get_ref().sync_all()
+            }
+        }
+    }
+}
 
 /// Opens the recording when its first rows are ready (it may be opening on another thread).
 pub type OpenRecording<'a> = Box<dyn FnOnce() -> Result<RecordingStream, Error> + Send + 'a>;
@@ -223,16 +258,22 @@ impl<'a> StreamSink<'a> {
         let temporary = self.staged.temporary_synced_by_writer(&target)?;
         let out = File::create(&temporary)
             .map_err(|e| Error::Output(format!("{}: cannot write: {e}", target.display())))?;
-        let writer = FormattingThread::spawn_then(
+        let cannot_start =
+            |e| Error::Output(format!("{}: cannot start writing: {e}", target.display()));
+        let durability = SyncedAsWritten {
+            synced_to: 0,
+            background: Some(BackgroundSync::start(&out).map_err(cannot_start)?),
+        };
+        let writer = FormattingThread::spawn_durable(
             EstimatesWriter::new(
                 BufWriter::with_capacity(1 << 16, out),
                 self.scene,
                 self.names,
                 self.receivers,
             ),
-            |out| out.get_ref().sync_all(),
+            durability,
         )
-        .map_err(|e| Error::Output(format!("{}: cannot start writing: {e}", target.display())))?;
+        .map_err(cannot_start)?;
         self.lanes.push(Lane {
             estimator,
             path: target,

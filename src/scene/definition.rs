@@ -236,6 +236,7 @@ impl Scene {
     }
 
     /// Whether state `index` is an angle (wrapped to (−π, π]).
+    #[inline]
     pub fn is_angle(&self, index: usize) -> bool {
         self.states.get(index).is_some_and(|s| s.angle)
     }
@@ -246,6 +247,7 @@ impl Scene {
     }
 
     /// The object's sphere in a state: centre (d cos θ, d sin θ) and radius a.
+    #[inline]
     pub fn sphere(&self, state: &[f64]) -> Sphere {
         let o = self.object;
         Sphere::from_polar(state[o], state[o + 1], state[o + 2])
@@ -262,6 +264,7 @@ impl Scene {
     }
 
     /// The walls of a state, if the scene has walls.
+    #[inline]
     pub fn corner(&self, state: &[f64]) -> Option<Corner> {
         self.walls.map(|w| Corner {
             dx: state[w],
@@ -271,11 +274,13 @@ impl Scene {
     }
 
     /// The contrast χ of a state, if the scene estimates it.
+    #[inline]
     pub fn chi(&self, state: &[f64]) -> Option<f64> {
         self.contrast.map(|c| state[c])
     }
 
     /// The world a state describes, in its sensor frame: the object's sphere and the walls.
+    #[inline]
     pub fn world(&self, state: &[f64]) -> World {
         World::new(&[self.sphere(state)], self.corner(state))
     }

@@ -16,6 +16,7 @@ pub const MIN_DISTANCE: f64 = 1e-3;
 /// The smallest distance |c − p_i| the domain allows between the centre of a sphere of radius
 /// `a` and an electrode of radius `electrode_radius`: a + r_i + [`ELECTRODE_CLEARANCE`]. The one
 /// rule of both [`project_sphere`] and the validation of a scenario's initial state.
+#[inline]
 pub fn min_electrode_distance(a: f64, electrode_radius: f64) -> f64 {
     a + electrode_radius + ELECTRODE_CLEARANCE
 }
@@ -85,14 +86,16 @@ pub fn project_sphere<const M: usize>(
 }
 
 /// Whether a sphere (centre in the sensor frame) is physical: a finite centre, a > 0 and clear
-/// of every electrode, |c − p_i| > a + r_i (the filter's domain adds margins to this).
+/// of every electrode, |c − p_i| > a + r_i (the filter's domain adds margins to this), compared
+/// squared (no square root; the same verdict except within rounding of the boundary).
 pub fn sphere_is_clear<const M: usize>(probe: &Probe<M>, sphere: &Sphere) -> bool {
     let (center, a) = (&sphere.center, sphere.radius);
     a > 0.0
         && center.iter().all(|v| v.is_finite())
-        && probe
-            .electrodes()
-            .all(|e| (center - e.position).norm() > a + e.radius)
+        && probe.electrodes().all(|e| {
+            let clearance = a + e.radius;
+            (center - e.position).norm_squared() > clearance * clearance
+        })
 }
 
 /// Projects the walls so that every electrode is at least its radius inside both:
