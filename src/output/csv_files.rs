@@ -177,8 +177,8 @@ impl<W: Write> EstimatesWriter<W> {
 pub enum Written {
     /// This many bytes so far, after a batch (some may sit in the output's buffer).
     SoFar(u64),
-    /// Every row, this many bytes, and the output flushed.
-    All(u64),
+    /// Every row, and the output flushed.
+    All,
 }
 
 /// What a [`FormattingThread`] does to make its output durable, on its own thread: called after
@@ -241,9 +241,8 @@ impl<W: Write + Send + 'static> FormattingThread<W> {
                     let written = writer.written();
                     durability.advance(writer.output_mut(), Written::SoFar(written))?;
                 }
-                let written = writer.written();
                 let mut out = writer.finish()?;
-                durability.advance(&mut out, Written::All(written))?;
+                durability.advance(&mut out, Written::All)?;
                 Ok(out)
             })?;
         Ok(Self {

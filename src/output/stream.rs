@@ -54,7 +54,7 @@ impl Durability<BufWriter<File>> for SyncedAsWritten {
                 Ok(())
             }
             Written::SoFar(_) => Ok(()),
-            Written::All(_) => {
+            Written::All => {
                 if let Some(background) = self.background.take() {
                     background.finish()?;
                 }
