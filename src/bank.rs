@@ -321,7 +321,7 @@ fn scored_rows<const K: usize>(
 /// The reach of the probe: the largest distance from the sensor's reference point at which a
 /// sphere of the largest searched radius still perturbs some receiver by [`SEEN_SIGMA`] σ, over
 /// bearings 0 to π (the model is mirror-symmetric only for an axial probe, so both sides count).
-fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+fn reach<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     base: &SVector<f64, N>,
     spread: &Spread,
@@ -336,19 +336,21 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             .observe(&x)
             .is_some_and(|z| (z - baseline).component_mul(inv_sd).amax() >= SEEN_SIGMA)
     };
-    let mut reach: f64 = 2.0 * spread.probe_length;
-    for i in 0..=8 {
-        let bearing = std::f64::consts::PI * i as f64 / 8.0;
-        for side in [1.0, -1.0] {
+    // The directions' bisections are independent: they run side by side, and the largest
+    // distance seen is the reach whatever the order.
+    let directions: Vec<(usize, f64)> = (0..=8).flat_map(|i| [(i, 1.0), (i, -1.0)]).collect();
+    directions
+        .par_iter()
+        .map(|&(i, side)| {
+            let bearing = std::f64::consts::PI * i as f64 / 8.0;
             let direction = Vector2::new(bearing.cos(), side * bearing.sin());
             // Bisection between a distance that is seen and one that is not.
             let (mut near, mut far) = (spread.probe_length, 64.0 * spread.probe_length);
             if !seen(direction * near) {
-                continue;
+                return None;
             }
             if seen(direction * far) {
-                reach = reach.max(far);
-                continue;
+                return Some(far);
             }
             for _ in 0..30 {
                 let mid = (near * far).sqrt();
@@ -358,10 +360,12 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M>>(
                     far = mid;
                 }
             }
-            reach = reach.max(near);
-        }
-    }
-    reach
+            Some(near)
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .flatten()
+        .fold(2.0 * spread.probe_length, f64::max)
 }
 
 /// Along a scored row, without the object: the whitened residual r_k, the whitened Jacobian W_k
@@ -519,14 +523,17 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     .iter()
                     .map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
             );
-            for (k, z, weights) in &rows {
-                if let Some((r, j)) =
+            // Each row's residual and Jacobian on any core; their sums in row order.
+            let terms: Vec<_> = rows
+                .par_iter()
+                .map(|(k, z, weights)| {
                     residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)
-                {
-                    let r = DVector::from_column_slice(r.as_slice());
-                    a += j.transpose() * &j;
-                    g += j.transpose() * r;
-                }
+                })
+                .collect();
+            for (r, j) in terms.into_iter().flatten() {
+                let r = DVector::from_column_slice(r.as_slice());
+                a += j.transpose() * &j;
+                g += j.transpose() * r;
             }
             let Some(delta) = a.cholesky().map(|c| c.solve(&g)) else {
                 break;
@@ -541,7 +548,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     }
     // Along the scored rows: the whitened residual without an object and its Jacobian W_k.
     let without: Vec<Option<RowWithout<N, M>>> = rows
-        .iter()
+        .par_iter()
         .map(|(k, z, weights)| {
             let pose = poses[*k];
             let (r, w) = residual_and_jacobian(system, &far, &pose, z, weights, &others)?;
@@ -594,6 +601,10 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             a.view_mut((1, 1), (k_others, k_others))
                 .copy_from(&others_a);
             b.rows_mut(1, k_others).copy_from(&others_b);
+            // The entries of the normal equations that a row changes, summed in row order as
+            // the matrix entries would be.
+            let (mut pp, mut pr) = (0.0, 0.0);
+            let mut pw_sums = [0.0; N];
             for row in &without {
                 let row = row.as_ref()?;
                 let (r, w) = (&row.r, &row.w);
@@ -610,14 +621,19 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 let p = (system.observe_sphere_beside(&row.background, &row.x, &sphere)?
                     - row.free)
                     .component_mul(&row.weights);
-                a[(0, 0)] += p.norm_squared();
-                b[0] += p.dot(r);
-                for c in 0..k_others {
+                pp += p.norm_squared();
+                pr += p.dot(r);
+                for (c, sum) in pw_sums.iter_mut().enumerate().take(k_others) {
                     let wc = w.column(c);
                     let pw: f64 = (0..M).map(|m| p[m] * wc[m]).sum();
-                    a[(0, 1 + c)] += pw;
-                    a[(1 + c, 0)] += pw;
+                    *sum += pw;
                 }
+            }
+            a[(0, 0)] += pp;
+            b[0] += pr;
+            for (c, sum) in pw_sums.iter().enumerate().take(k_others) {
+                a[(0, 1 + c)] += sum;
+                a[(1 + c, 0)] += sum;
             }
             let mut u = a.clone().cholesky()?.solve(&b);
             // A perfect conductor (χ = 1) perturbs −2 times as much as the insulating reference

@@ -113,8 +113,8 @@ pub const IN_MEMORY_ROWS: usize = 250_000;
 /// is made, and at most a thinned display copy is kept for the recording and the figures, so
 /// that memory stays bounded whatever the record's length. With `--smooth` or `--refine` the
 /// record is held in memory (the backward pass and the fit need every row) but the outputs
-/// still stream. The recording file is opened and the inputs hashed on other threads while the
-/// estimators run.
+/// still stream. The inputs are hashed on another thread while the CSV is checked, and the
+/// recording file is opened on another while the estimators run.
 pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
     let started = Instant::now();
     let scenario = Scenario::load(&request.scenario, &request.overrides)?;
@@ -124,6 +124,12 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
         .unwrap_or_else(|| default_out_dir(&scenario.path));
     let data = data_path(&scenario, request.data.as_deref())?;
     let progress = Progress::start(request.progress, &scenario.path);
+    // The scenario's and the CSV's SHA-256, made on another core while the CSV is checked.
+    let hashing = {
+        let (scenario, data, overrides) =
+            (scenario.clone(), data.clone(), request.overrides.clone());
+        std::thread::spawn(move || Provenance::of(&scenario, Some(&data), &overrides))
+    };
     // The single filter reads a file of up to READ_AHEAD_ROWS rows as it is parsed.
     let most = READ_AHEAD_ROWS.min(request.in_memory_rows.unwrap_or(IN_MEMORY_ROWS)) as u64;
     let read_ahead = scenario.filter.search == Search::Off
@@ -142,7 +148,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
                 request,
                 &scenario,
                 &out_dir,
-                &data,
+                hashing,
                 Input::ReadAhead(&source),
                 started,
             );
@@ -177,7 +183,7 @@ pub fn execute_run(request: &RunRequest) -> Result<RunReport, Error> {
             request,
             &scenario,
             &out_dir,
-            &data,
+            hashing,
             Input::Checked {
                 source: &source,
                 memory: memory.as_ref(),
@@ -213,7 +219,7 @@ fn execute_streamed(
     request: &RunRequest,
     scenario: &Scenario,
     out_dir: &Path,
-    data: &Path,
+    hashing: std::thread::JoinHandle<Result<Provenance, InputError>>,
     input: Input<'_>,
     started: Instant,
 ) -> Result<RunReport, Error> {
@@ -226,8 +232,6 @@ fn execute_streamed(
         let opening = recording_file
             .as_deref()
             .map(|path| scope.spawn(move || recording::open_recording(path, scenario.scene)));
-        // The scenario's and the CSV's SHA-256, made while the estimators run.
-        let hashing = scope.spawn(|| Provenance::of(scenario, Some(data), &request.overrides));
         let (rows, memory, progress): (&dyn Rows, _, _) = match input {
             Input::Checked { source, memory } => (source, memory, source.progress.clone()),
             Input::ReadAhead(source) => (source, None, Default::default()),

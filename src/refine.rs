@@ -195,6 +195,8 @@ fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     };
     let a = x0[o + 2];
     let sphere = sphere_at(&steps.center, a);
+    // The other states' columns move the walls around the same sphere: its terms are made once.
+    let foreground = system.foreground(x, &sphere);
     let mut j = SMatrix::<f64, M, N>::zeros();
     for i in 0..N {
         let h = steps.step[i];
@@ -217,22 +219,22 @@ fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             plus[i] += h;
             minus[i] -= h;
             // The contrast belongs to the object (the background stays); the walls do not.
-            let (xp, xm, beside) = if system.contrast_index() == Some(i) {
+            if system.contrast_index() == Some(i) {
                 let (mut xp, mut xm) = (*x, *x);
                 xp[i] = plus[i];
                 xm[i] = minus[i];
-                (xp, xm, background)
-            } else {
                 (
-                    system.transport(&plus, pose),
-                    system.transport(&minus, pose),
-                    &None,
+                    system.observe_sphere_beside(background, &xp, &sphere)?,
+                    system.observe_sphere_beside(background, &xm, &sphere)?,
                 )
-            };
-            (
-                system.observe_sphere_beside(beside, &xp, &sphere)?,
-                system.observe_sphere_beside(beside, &xm, &sphere)?,
-            )
+            } else {
+                let xp = system.transport_others(&plus, x, pose);
+                let xm = system.transport_others(&minus, x, pose);
+                (
+                    system.observe_amid(&foreground, &xp, &sphere)?,
+                    system.observe_amid(&foreground, &xm, &sphere)?,
+                )
+            }
         };
         j.set_column(i, &((zp - zm).component_mul(inv_sd) / (2.0 * h)));
     }

@@ -65,6 +65,38 @@ pub trait StaticWorld<const N: usize, const M: usize>: System<N, M, Control = Co
         self.observe_beside(background, &with_sphere(self, x, sphere))
     }
 
+    /// The part of h that the object fixes, for [`StaticWorld::observe_amid`]: for a corner,
+    /// the free-space and sphere terms of R for `sphere` (centre in x's sensor frame, x's
+    /// contrast); `None` when there is nothing to share.
+    fn foreground(&self, _x: &SVector<f64, N>, _sphere: &Sphere) -> Foreground<M> {
+        None
+    }
+
+    /// h at the state `x` with its object replaced by `sphere`, given the
+    /// [`StaticWorld::foreground`] of that sphere at a state whose contrast (if any) equals
+    /// x's: the same numbers as [`StaticWorld::observe_sphere_beside`] with no background,
+    /// for less work when only the other states (a corner's walls) differ between calls.
+    fn observe_amid(
+        &self,
+        _foreground: &Foreground<M>,
+        x: &SVector<f64, N>,
+        sphere: &Sphere,
+    ) -> Option<SVector<f64, M>> {
+        self.observe_sphere_beside(&None, x, sphere)
+    }
+
+    /// [`StaticWorld::transport`] of a first-row state `moved` that differs from a first-row
+    /// state x₀ only in states other than the object's and its contrast (a corner's walls),
+    /// given `x` = transport(x₀, `pose`): the same numbers, without moving the object again.
+    fn transport_others(
+        &self,
+        moved: &SVector<f64, N>,
+        _x: &SVector<f64, N>,
+        pose: &Pose,
+    ) -> SVector<f64, N> {
+        self.transport(moved, pose)
+    }
+
     /// [`StaticWorld::admissible`] for the state `x` with its object replaced by `sphere`.
     fn sphere_admissible(&self, x: &SVector<f64, N>, sphere: &Sphere) -> bool {
         self.admissible(&with_sphere(self, x, sphere))
@@ -95,6 +127,10 @@ fn with_sphere<const N: usize, const M: usize, S: StaticWorld<N, M> + ?Sized>(
 /// What h at states that differ only in their object can share: for a corner, the wall term of
 /// the resistance matrix.
 pub type Background<const M: usize> = Option<SMatrix<f64, M, M>>;
+
+/// What h at states that differ only in their other states (a corner's walls) can share: for a
+/// corner, the free-space and sphere terms of the resistance matrix.
+pub type Foreground<const M: usize> = Option<SMatrix<f64, M, M>>;
 
 /// The sensor's pose at every row, relative to its pose at the first row, dead-reckoned from the
 /// controls with the exact unicycle motion: row k + 1 follows row k by (V_k, ω_k) over Δt_k.

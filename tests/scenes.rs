@@ -265,3 +265,83 @@ fn shared_sines_in_the_process_model_change_no_bit() {
     check::<3, _>(&sphere, &SPHERE);
     check::<4, _>(&sphere, &SPHERE_CHI);
 }
+
+/// The walls moved around a shared sphere term (the fit's Jacobian columns of the walls) give
+/// the same numbers, to the bit, as transporting and observing each moved world on its own: at
+/// several poses, for each wall state moved either way, with and without χ; and for the sphere
+/// scenes, whose default path is the plain one.
+#[test]
+fn walls_moved_around_a_shared_sphere_term_change_no_bit() {
+    use elocate::model::{Pose, Sphere};
+    fn check<const N: usize, S: StaticWorld<N, 3>>(system: &S, scene: &Scene) {
+        let x0 = SVector::<f64, N>::from_column_slice(&state_of(scene));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let others: Vec<usize> = (0..N)
+            .filter(|i| !scene.object_states().contains(i) && Some(*i) != scene.contrast)
+            .collect();
+        assert_eq!(
+            others.len(),
+            scene.walls.map_or(0, |_| 3),
+            "{}",
+            scene.name()
+        );
+        for (k, pose) in [(0.0, 0.0, 0.0), (0.05, 0.01, 0.2), (0.12, -0.03, -0.7)]
+            .into_iter()
+            .enumerate()
+        {
+            let pose = Pose {
+                position: Vector2::new(pose.0, pose.1),
+                heading: pose.2,
+            };
+            let x = system.transport(&x0, &pose);
+            let sphere = Sphere {
+                center: system.center(&x) + Vector2::new(0.004, -0.002),
+                radius: 0.021,
+            };
+            let foreground = system.foreground(&x, &sphere);
+            assert_eq!(
+                foreground.is_some(),
+                scene.walls.is_some(),
+                "{}",
+                scene.name()
+            );
+            for &i in &others {
+                for step in [1e-5, -1e-5] {
+                    let mut moved = x0;
+                    moved[i] += step;
+                    let fast = system.transport_others(&moved, &x, &pose);
+                    let plain = system.transport(&moved, &pose);
+                    assert_eq!(
+                        bits(fast.as_slice()),
+                        bits(plain.as_slice()),
+                        "pose {k} state {i}"
+                    );
+                    let amid = system.observe_amid(&foreground, &fast, &sphere).expect("h");
+                    let alone = system
+                        .observe_sphere_beside(&None, &plain, &sphere)
+                        .expect("h");
+                    assert_eq!(
+                        bits(amid.as_slice()),
+                        bits(alone.as_slice()),
+                        "pose {k} state {i}"
+                    );
+                }
+            }
+            // With no wall moved the shared term gives the currents of x itself.
+            let amid = system.observe_amid(&foreground, &x, &sphere).expect("h");
+            let alone = system.observe_sphere_beside(&None, &x, &sphere).expect("h");
+            assert_eq!(
+                bits(amid.as_slice()),
+                bits(alone.as_slice()),
+                "{}",
+                scene.name()
+            );
+        }
+    }
+    let corner = CornerSystem::new(model());
+    check::<6, _>(&corner, &CORNER);
+    check::<7, _>(&corner, &CORNER_CHI);
+    let sphere = SphereSystem::new(model());
+    check::<3, _>(&sphere, &SPHERE);
+    check::<4, _>(&sphere, &SPHERE_CHI);
+}

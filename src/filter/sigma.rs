@@ -52,12 +52,8 @@ impl<const N: usize> SigmaPoints<N> {
     /// Sigma points around `x` from the lower Cholesky factor `l` of P.
     pub fn new(x: &SVector<f64, N>, l: &SMatrix<f64, N, N>, weights: &SigmaWeights) -> Self {
         let offsets = l * weights.gamma;
-        let mut plus = offsets;
-        let mut minus = -offsets;
-        for i in 0..N {
-            plus.column_mut(i).axpy(1.0, x, 1.0);
-            minus.column_mut(i).axpy(1.0, x, 1.0);
-        }
+        let plus = SMatrix::from_fn(|r, i| x[r] + offsets[(r, i)]);
+        let minus = SMatrix::from_fn(|r, i| x[r] - offsets[(r, i)]);
         Self {
             center: *x,
             plus,

@@ -131,8 +131,10 @@ fn symmetrize<const N: usize>(p: &mut SMatrix<f64, N, N>) {
 /// Bitwise equality (a signed zero is not the other zero), so that a cached factor is exactly
 /// the one that would be computed.
 fn same_bits<const N: usize>(a: &SMatrix<f64, N, N>, b: &SMatrix<f64, N, N>) -> bool {
-    a.iter()
-        .zip(b.iter())
+    // Slices, not nalgebra's strided iterator: a plain loop the compiler keeps tight.
+    a.as_slice()
+        .iter()
+        .zip(b.as_slice())
         .all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
@@ -167,7 +169,7 @@ pub fn cholesky_lower<const N: usize>(p: &SMatrix<f64, N, N>) -> Option<SMatrix<
 }
 
 fn all_finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
-    m.iter().all(|v| v.is_finite())
+    m.as_slice().iter().all(|v| v.is_finite())
 }
 
 impl<const N: usize, const M: usize> Ukf<N, M> {

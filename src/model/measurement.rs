@@ -153,6 +153,15 @@ impl<const M: usize> MeasurementModel<M> {
         walls: Option<&SMatrix<f64, M, M>>,
         kappa: &[f64],
     ) -> SMatrix<f64, M, M> {
+        let mut r = self.objects_term(world, kappa);
+        if let Some(walls) = walls {
+            r += walls;
+        }
+        r
+    }
+
+    /// A + ΣS: R without the walls, the spheres' terms added to the free space one by one.
+    fn objects_term(&self, world: &World, kappa: &[f64]) -> SMatrix<f64, M, M> {
         let mut r = self.free_space;
         for sphere in world.spheres() {
             r += sphere_resistance_with_kappa(
@@ -163,10 +172,33 @@ impl<const M: usize> MeasurementModel<M> {
                 (&self.bonnet.0, &self.bonnet.1),
             );
         }
-        if let Some(walls) = walls {
-            r += walls;
-        }
         r
+    }
+
+    /// A + ΣS of a world's spheres (its walls left out) through the model's conductivity or,
+    /// when `chi` is given, through that contrast: the part of R that worlds with the same
+    /// spheres and other walls share (see [`MeasurementModel::currents_amid`]).
+    pub fn objects_resistance(&self, world: &World, chi: Option<f64>) -> SMatrix<f64, M, M> {
+        match chi {
+            Some(chi) => {
+                let kappa = self.kappa_of_contrast(chi);
+                self.objects_term(world, &kappa[..self.order])
+            }
+            None => self.objects_term(world, self.kappa()),
+        }
+    }
+
+    /// The currents of R = `objects` + `walls`, the parts made by
+    /// [`MeasurementModel::objects_resistance`] and [`MeasurementModel::wall_term`]: added in
+    /// the order [`MeasurementModel::resistance`] adds them, so the same numbers as
+    /// [`MeasurementModel::currents`] of that world, without making the spheres' terms again.
+    pub fn currents_amid(
+        &self,
+        objects: &SMatrix<f64, M, M>,
+        walls: &SMatrix<f64, M, M>,
+    ) -> Option<SVector<f64, M>> {
+        currents_from_resistance(objects + walls, self.voltage)
+            .map(|i| i.component_mul(&self.gains))
     }
 
     /// κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.

@@ -10,7 +10,7 @@ use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sp
 use crate::filter::{System, observe_each, propagate_each};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
-use crate::world::{Background, StaticWorld, polar_at};
+use crate::world::{Background, Foreground, StaticWorld, polar_at};
 use nalgebra::{Rotation2, SMatrix, SVector, Vector2};
 
 /// The control of a row: forward speed V (m/s) and yaw rate ω (rad/s, > 0 turns left).
@@ -494,6 +494,44 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
     ) -> Option<SVector<f64, M>> {
         let scene = Self::scene::<N>();
         sphere_currents_beside(&self.model, scene, x, background.as_ref(), sphere)
+    }
+
+    fn foreground(&self, x: &SVector<f64, N>, sphere: &crate::model::Sphere) -> Foreground<M> {
+        let world = crate::model::World::new(&[*sphere], None);
+        let chi = Self::scene::<N>().chi(x.as_slice());
+        Some(self.model.objects_resistance(&world, chi))
+    }
+
+    fn observe_amid(
+        &self,
+        foreground: &Foreground<M>,
+        x: &SVector<f64, N>,
+        sphere: &crate::model::Sphere,
+    ) -> Option<SVector<f64, M>> {
+        let corner = Self::scene::<N>().corner(x.as_slice());
+        match (foreground, corner) {
+            (Some(objects), Some(corner)) => self
+                .model
+                .currents_amid(objects, &self.model.wall_term(&corner)),
+            _ => self.observe_sphere_beside(&None, x, sphere),
+        }
+    }
+
+    /// The object (and the contrast) of `x` stay; the walls of `moved` are moved as
+    /// [`StaticWorld::transport`] moves them.
+    fn transport_others(
+        &self,
+        moved: &SVector<f64, N>,
+        x: &SVector<f64, N>,
+        pose: &Pose,
+    ) -> SVector<f64, N> {
+        let w = CORNER_WALLS;
+        let mut moved_x = *x;
+        let q = Rotation2::new(moved[w + 2]) * pose.position;
+        moved_x[w] = moved[w] - q.x;
+        moved_x[w + 1] = moved[w + 1] - q.y;
+        moved_x[w + 2] = wrap_angle(moved[w + 2] + pose.heading);
+        moved_x
     }
 
     fn sphere_admissible(&self, x: &SVector<f64, N>, sphere: &crate::model::Sphere) -> bool {
