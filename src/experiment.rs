@@ -134,6 +134,9 @@ pub struct CsvRow<'r> {
     path: &'r Path,
     line: usize,
     record: &'r csv::ByteRecord,
+    /// The record's cells as one text when they are all valid UTF-8 (checked once a row rather
+    /// than once a cell).
+    text: Option<&'r str>,
 }
 
 impl<'a, R: Read> CsvRows<'a, R> {
@@ -202,6 +205,7 @@ impl<'a, R: Read> CsvRows<'a, R> {
             path: self.path,
             line: self.record.position().map_or(0, |p| p.line() as usize),
             record: &self.record,
+            text: std::str::from_utf8(self.record.as_slice()).ok(),
         }))
     }
 }
@@ -215,6 +219,14 @@ impl<'r> CsvRow<'r> {
     /// The text of cell `column` (0-based) without leading and trailing ASCII whitespace;
     /// invalid UTF-8 reads as U+FFFD.
     pub fn text(&self, column: usize) -> &'r str {
+        // Cells end at ASCII delimiters, so each cell of a valid record is valid on its own.
+        if let Some(cell) = self
+            .text
+            .zip(self.record.range(column))
+            .and_then(|(text, range)| text.get(range))
+        {
+            return cell.trim_ascii();
+        }
         let field = self.record.get(column).unwrap_or_default().trim_ascii();
         std::str::from_utf8(field).unwrap_or("\u{fffd}")
     }
@@ -1062,5 +1074,26 @@ mod tests {
         assert!(rows.next_row().unwrap().is_none());
         // A header of whitespace alone is an empty file.
         assert!(CsvRows::new(path, " \t \n1\n".as_bytes()).is_err());
+    }
+
+    /// A record is checked for UTF-8 once; a record with an invalid byte in one cell still
+    /// reads its other cells, and that cell reads as U+FFFD (not a number), as cell by cell.
+    #[test]
+    fn a_cell_of_invalid_utf8_spoils_only_itself() {
+        let path = Path::new("latin1.csv");
+        let text = b"t,note,v\n0.5,caf\xe9 ,2.5\n 1 , \xce\xbb ,-3\n".to_vec();
+        let mut rows = CsvRows::new(path, text.as_slice()).unwrap();
+        let row = rows.next_row().unwrap().unwrap();
+        assert_eq!(row.cell(0), Cell::Number(0.5));
+        assert_eq!(row.text(1), "\u{fffd}");
+        assert_eq!(row.cell(1), Cell::NotANumber("\u{fffd}"));
+        assert_eq!(row.cell(2), Cell::Number(2.5));
+        // A valid multi-byte cell reads as itself, trimmed.
+        let row = rows.next_row().unwrap().unwrap();
+        assert_eq!(row.line(), 3);
+        assert_eq!(row.cell(0), Cell::Number(1.0));
+        assert_eq!(row.text(1), "λ");
+        assert_eq!(row.cell(2), Cell::Number(-3.0));
+        assert!(rows.next_row().unwrap().is_none());
     }
 }
