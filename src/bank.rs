@@ -362,10 +362,8 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             }
             Some(near)
         })
-        .collect::<Vec<_>>()
-        .into_iter()
         .flatten()
-        .fold(2.0 * spread.probe_length, f64::max)
+        .reduce(|| 2.0 * spread.probe_length, f64::max)
 }
 
 /// Along a scored row, without the object: the whitened residual r_k, the whitened Jacobian W_k

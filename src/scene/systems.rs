@@ -386,6 +386,16 @@ fn transport_object<const N: usize>(
     x[o + 2] = x0[o + 2];
 }
 
+/// The corner's walls (dx, dy, θc) of a state, moved from the first row to `pose` (see the
+/// corner's [`StaticWorld`] impl).
+fn transport_walls<const N: usize>(x0: &SVector<f64, N>, x: &mut SVector<f64, N>, pose: &Pose) {
+    let w = CORNER_WALLS;
+    let q = Rotation2::new(x0[w + 2]) * pose.position;
+    x[w] = x0[w] - q.x;
+    x[w + 1] = x0[w + 1] - q.y;
+    x[w + 2] = wrap_angle(x0[w + 2] + pose.heading);
+}
+
 /// The object part at offset `o`, moved from `pose` back to the first row.
 fn transport_object_back<const N: usize>(
     x: &SVector<f64, N>,
@@ -444,12 +454,8 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for SphereSystem<M> {
 /// dx = dx₀ − (Rot(θc₀) p)_X, dy = dy₀ − (Rot(θc₀) p)_Y, θc = θc₀ + ψ.
 impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
     fn transport(&self, x0: &SVector<f64, N>, pose: &Pose) -> SVector<f64, N> {
-        let w = CORNER_WALLS;
         let mut x = *x0;
-        let q = Rotation2::new(x0[w + 2]) * pose.position;
-        x[w] = x0[w] - q.x;
-        x[w + 1] = x0[w + 1] - q.y;
-        x[w + 2] = wrap_angle(x0[w + 2] + pose.heading);
+        transport_walls(x0, &mut x, pose);
         transport_object(x0, &mut x, CORNER_OBJECT, pose);
         x
     }
@@ -525,12 +531,8 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
         x: &SVector<f64, N>,
         pose: &Pose,
     ) -> SVector<f64, N> {
-        let w = CORNER_WALLS;
         let mut moved_x = *x;
-        let q = Rotation2::new(moved[w + 2]) * pose.position;
-        moved_x[w] = moved[w] - q.x;
-        moved_x[w + 1] = moved[w + 1] - q.y;
-        moved_x[w + 2] = wrap_angle(moved[w + 2] + pose.heading);
+        transport_walls(moved, &mut moved_x, pose);
         moved_x
     }
 
