@@ -37,6 +37,10 @@ pub const PRUNE_NATS: f64 = 1000.0;
 pub const AMBIGUITY_NATS: f64 = 2.995_732_273_553_991;
 /// Hypotheses whose final centres lie within this distance (m) are the same answer.
 pub const SAME_PLACE: f64 = 3e-3;
+/// Two hypotheses' final centres farther apart than [`SAME_PLACE`] are still the same answer
+/// while their difference lies within the 99 % region of its uncertainty:
+/// Δcᵀ (Σ_a + Σ_b)⁻¹ Δc ≤ χ²₂(0.99) = −2 ln 0.01, with Σ each centre's posterior covariance.
+pub const DISTINCT_CHI2: f64 = 9.210_340_371_976_184;
 /// Two running filters whose object centres, sizes and walls agree to this (m) are merged.
 const MERGE_DISTANCE: f64 = 1e-3;
 /// Whitened perturbation (units of σ) at which a sphere counts as seen; sets the reach.
@@ -143,6 +147,8 @@ pub struct Outcome<const N: usize> {
     pub start: Start<N>,
     /// The last posterior (at the row where it stopped, if pruned).
     pub last: SVector<f64, N>,
+    /// Its covariance (the start's, for a screened hypothesis).
+    pub last_p: SMatrix<f64, N, N>,
     /// Σ log N(z_k; ẑ_k, S_k) over the measured rows it processed.
     pub log_likelihood: f64,
     /// Mean NIS over those rows.
@@ -193,6 +199,7 @@ impl<const N: usize> Outcome<N> {
         Self {
             start,
             last: start.x,
+            last_p: SMatrix::from_diagonal(&start.sd.component_mul(&start.sd)),
             log_likelihood: 0.0,
             nis_mean: 0.0,
             pruned_at: Some((0, t0)),
@@ -252,7 +259,7 @@ pub struct Candidate<const N: usize> {
 pub struct Verdict<const N: usize> {
     /// Complete hypotheses by log-likelihood, best first, then the pruned and failed ones.
     pub outcomes: Vec<Outcome<N>>,
-    /// Index (in `outcomes`) of the best hypothesis at another place, if any.
+    /// Index (in `outcomes`) of the best hypothesis at another place ([`elsewhere`]), if any.
     pub runner_up: Option<usize>,
     /// Whether the best and that runner-up lie within [`AMBIGUITY_NATS`] of each other.
     pub ambiguous: bool,
@@ -908,10 +915,10 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             ukf.x = start.x;
             ukf.p = nalgebra::SMatrix::from_diagonal(&start.sd.component_mul(&start.sd));
             Running {
-                ukf,
                 outcome: Outcome {
                     start: *start,
                     last: start.x,
+                    last_p: ukf.p,
                     log_likelihood: 0.0,
                     nis_mean: 0.0,
                     pruned_at: None,
@@ -922,6 +929,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     projections: 0,
                     repairs: 0,
                 },
+                ukf,
                 nis: NisMean::default(),
                 at_chunk_start: 0.0,
                 frames,
@@ -1008,6 +1016,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .into_iter()
         .map(|mut r| {
             r.outcome.last = r.ukf.x;
+            r.outcome.last_p = r.ukf.p;
             r.outcome.projections = r.ukf.projections;
             r.outcome.repairs = r.ukf.repairs;
             r.outcome.nis_mean = r.nis.mean();
@@ -1020,6 +1029,8 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
 /// the pruned, failed and screened ones. Hypotheses within [`AMBIGUITY_NATS`] of the best are
 /// ordered by their distance from `prior`, the user's first estimate, when there is one
 /// (`last_pose` is the sensor's pose at the last row, to take each one back to the first row).
+/// The runner-up is the best complete hypothesis at another place than the best ([`elsewhere`]);
+/// the verdict is ambiguous when it lies within [`AMBIGUITY_NATS`] of the best.
 pub fn judge<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     mut outcomes: Vec<Outcome<N>>,
@@ -1056,11 +1067,12 @@ pub fn judge<const N: usize, const M: usize, S: StaticWorld<N, M>>(
             outcomes.insert(0, chosen);
         }
     }
-    let best_center = outcomes.first().map(|b| system.center(&b.last));
-    let runner_up = outcomes.iter().enumerate().skip(1).find_map(|(i, h)| {
-        (h.complete()
-            && best_center.is_some_and(|c| (system.center(&h.last) - c).norm() > SAME_PLACE))
-        .then_some(i)
+    let runner_up = outcomes.first().and_then(|best| {
+        outcomes
+            .iter()
+            .enumerate()
+            .skip(1)
+            .find_map(|(i, h)| (h.complete() && elsewhere(system, best, h)).then_some(i))
     });
     let ambiguous = runner_up.is_some_and(|i| {
         outcomes[0].complete()
@@ -1071,6 +1083,50 @@ pub fn judge<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         runner_up,
         ambiguous,
     }
+}
+
+/// Whether two hypotheses' final objects lie at different places: their centres more than
+/// [`SAME_PLACE`] apart and their difference Δc beyond its uncertainty,
+/// Δcᵀ (Σ_a + Σ_b)⁻¹ Δc > [`DISTINCT_CHI2`], with Σ each centre's covariance J P Jᵀ (J the
+/// centre's Jacobian in the state). Two filters that settled in one basin a few millimetres
+/// apart, each within the other's σ, are the same answer, not an ambiguity. Without a usable
+/// covariance the distance alone decides.
+pub fn elsewhere<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    a: &Outcome<N>,
+    b: &Outcome<N>,
+) -> bool {
+    let difference = system.center(&a.last) - system.center(&b.last);
+    if difference.norm() <= SAME_PLACE {
+        return false;
+    }
+    let covariance = center_covariance(system, &a.last, &a.last_p)
+        + center_covariance(system, &b.last, &b.last_p);
+    match covariance.cholesky() {
+        Some(factor) if covariance.iter().all(|v| v.is_finite()) => {
+            difference.dot(&factor.solve(&difference)) > DISTINCT_CHI2
+        }
+        _ => true,
+    }
+}
+
+/// The covariance J P Jᵀ of the object's centre ([`StaticWorld::center`]) at the state `x` of
+/// covariance `p`, J by central differences.
+fn center_covariance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    x: &SVector<f64, N>,
+    p: &SMatrix<f64, N, N>,
+) -> nalgebra::Matrix2<f64> {
+    let mut jacobian = SMatrix::<f64, 2, N>::zeros();
+    for i in 0..N {
+        let step = 1e-7 * (1.0 + x[i].abs());
+        let (mut plus, mut minus) = (*x, *x);
+        plus[i] += step;
+        minus[i] -= step;
+        let column = (system.center(&plus) - system.center(&minus)) / (2.0 * step);
+        jacobian.set_column(i, &column);
+    }
+    jacobian * p * jacobian.transpose()
 }
 
 /// Whether two states put the object (centre and radius) and every other length within

@@ -505,6 +505,7 @@ impl<const N: usize, const M: usize> FilterPass<N, M> {
         Outcome {
             start,
             last: self.last_x,
+            last_p: self.last_p,
             log_likelihood: self.log_likelihood,
             nis_mean: self.nis.mean(),
             pruned_at: None,

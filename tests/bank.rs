@@ -484,3 +484,138 @@ fn the_true_world_explains_its_record_and_one_two_millimetres_off_does_not() {
     // Measured: 2.8 × 10⁶.
     assert!(!explains(chi2, cells, 6), "χ² {chi2}");
 }
+
+/// Two filters that settle in one basin a few millimetres apart are one answer, not an
+/// ambiguity. On a noisier corner record (0.5 µA of noise, the filter told 1 µA) two grid
+/// hypotheses end 3.4 mm and 0.48 nats apart, each within the other's σ (about 2.6 mm a
+/// coordinate). The 3 mm rule alone called this record ambiguous (measured: 4 of 12 such noisy
+/// records); the centres' own uncertainty now decides ([`elocate::bank::elsewhere`]).
+#[test]
+fn two_filters_in_one_basin_a_few_millimetres_apart_are_not_ambiguous() {
+    use elocate::bank;
+    let overrides = [
+        set("simulate.noise_sd", 5e-7),
+        set("simulate.seed", 3.0),
+        set("truth.initial.theta", -0.5),
+        set("filter.measurement_sd", 1e-6),
+    ];
+    let scenario = load("scenarios/corner.toml", &overrides);
+    let experiment = elocate::simulate::simulate(&scenario, None).expect("simulate");
+    let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
+    let search = output.search.as_ref().unwrap();
+    let complete: Vec<_> = search
+        .hypotheses
+        .iter()
+        .filter(|h| h.pruned_at.is_none() && h.failure.is_none())
+        .collect();
+    assert!(complete.len() >= 2, "{} complete", complete.len());
+    let (best, second) = (complete[0], complete[1]);
+    let apart = position_error(output.scene, &best.final_state, &second.final_state);
+    assert!(apart > bank::SAME_PLACE && apart < 5e-3, "{apart} m apart");
+    let deficit = best.log_likelihood - second.log_likelihood;
+    assert!(deficit < bank::AMBIGUITY_NATS, "{deficit} nats");
+    assert!(!search.ambiguous);
+    assert_eq!(search.runner_up, None);
+    // Measured: 1.12 mm.
+    assert!(final_error(&output) < 2e-3, "{} m", final_error(&output));
+}
+
+/// [`elocate::bank::elsewhere`] against the closed form: for polar centres c = d (cos θ, sin θ),
+/// J = [[cos θ, −d sin θ], [sin θ, d cos θ]] on (d, θ), and two hypotheses are elsewhere when
+/// their centres are more than 3 mm apart and Δcᵀ (J_a P_a J_aᵀ + J_b P_b J_bᵀ)⁻¹ Δc > χ²₂(0.99).
+#[test]
+fn elsewhere_is_the_centres_mahalanobis_distance_beyond_three_millimetres() {
+    use elocate::bank::{self, Origin, Outcome, Start};
+    use elocate::scene::CornerSystem;
+    use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+
+    let scenario = load("scenarios/corner.toml", &[]);
+    let system = CornerSystem::new(scenario.measurement_model::<3>().unwrap());
+    let outcome = |d: f64, theta: f64, sd_d: f64, sd_theta: f64| {
+        let x = SVector::<f64, 6>::from_column_slice(&[0.1, 0.36, -1.57, d, theta, 0.03]);
+        let mut sd = SVector::<f64, 6>::repeat(1e-3);
+        sd[3] = sd_d;
+        sd[4] = sd_theta;
+        Outcome {
+            start: Start {
+                x,
+                sd,
+                origin: Origin::Grid,
+            },
+            last: x,
+            last_p: SMatrix::from_diagonal(&sd.component_mul(&sd)),
+            log_likelihood: 0.0,
+            nis_mean: 0.0,
+            pruned_at: None,
+            failure: None,
+            screened: None,
+            track: Vec::new(),
+            rows: Vec::new(),
+            projections: 0,
+            repairs: 0,
+        }
+    };
+    let closed_form = |a: &Outcome<6>, b: &Outcome<6>| {
+        let center = |o: &Outcome<6>| {
+            let (d, t) = (o.last[3], o.last[4]);
+            Vector2::new(d * t.cos(), d * t.sin())
+        };
+        let covariance = |o: &Outcome<6>| {
+            let (d, t) = (o.last[3], o.last[4]);
+            let j = Matrix2::new(t.cos(), -d * t.sin(), t.sin(), d * t.cos());
+            let p = o.last_p.fixed_view::<2, 2>(3, 3).into_owned();
+            j * p * j.transpose()
+        };
+        let delta = center(a) - center(b);
+        let chi2 = delta.dot(&((covariance(a) + covariance(b)).try_inverse().unwrap() * delta));
+        (delta.norm(), chi2)
+    };
+    // (d, θ, σ_d, σ_θ) of the best, of the other, and whether they are elsewhere.
+    let (loose, tight) = ((2.6e-3, 0.022), (3e-4, 2.5e-3));
+    let cases = [
+        // The noisy record's pair: 3.4 mm apart, each within the other's σ of about 2.6 mm.
+        ((0.1166, -2.1775, loose), (0.1193, -2.1600, loose), false),
+        // The same pair, each known to 0.3 mm: elsewhere.
+        ((0.1166, -2.1775, tight), (0.1193, -2.1600, tight), true),
+        // One known to 0.3 mm, the other as loosely as above: the same answer.
+        ((0.1166, -2.1775, tight), (0.1193, -2.1600, loose), false),
+        // A mirror image, 0.2 m away.
+        ((0.1166, -2.1775, loose), (0.1166, 2.1775, loose), true),
+        // Within 3 mm: the same place whatever the σ.
+        (
+            (0.1166, -2.1775, (1e-5, 1e-5)),
+            (0.1186, -2.1775, (1e-5, 1e-5)),
+            false,
+        ),
+    ];
+    for ((d_a, t_a, sd_a), (d_b, t_b, sd_b), expected) in cases {
+        let (a, b) = (
+            outcome(d_a, t_a, sd_a.0, sd_a.1),
+            outcome(d_b, t_b, sd_b.0, sd_b.1),
+        );
+        let (distance, chi2) = closed_form(&a, &b);
+        let by_closed_form = distance > bank::SAME_PLACE && chi2 > bank::DISTINCT_CHI2;
+        assert_eq!(by_closed_form, expected, "{distance} m, χ² {chi2}");
+        assert_eq!(
+            bank::elsewhere(&system, &a, &b),
+            expected,
+            "{distance} m, χ² {chi2}"
+        );
+        assert_eq!(bank::elsewhere(&system, &b, &a), expected, "symmetric");
+    }
+    // The noisy pair lies well inside the 99 % region (measured: χ² 1.7), the tight pair far
+    // outside it (χ² 65).
+    let pair = |sd: (f64, f64)| {
+        closed_form(
+            &outcome(0.1166, -2.1775, sd.0, sd.1),
+            &outcome(0.1193, -2.1600, sd.0, sd.1),
+        )
+        .1
+    };
+    assert!(pair(loose) < 3.0, "χ² {}", pair(loose));
+    assert!(
+        pair(tight) > 5.0 * bank::DISTINCT_CHI2,
+        "χ² {}",
+        pair(tight)
+    );
+}
