@@ -110,6 +110,11 @@ impl Origin {
 }
 
 impl<const N: usize> Start<N> {
+    /// P₀ = diag(sd²).
+    pub fn covariance(&self) -> SMatrix<f64, N, N> {
+        SMatrix::from_diagonal(&self.sd.component_mul(&self.sd))
+    }
+
     /// A filter's start at a static-world fit: its world at the first row, with three times the
     /// fit's σ (at least 1 mm, or 5 mrad for an angle).
     pub fn from_fit<const M: usize, S: StaticWorld<N, M>>(
@@ -199,7 +204,7 @@ impl<const N: usize> Outcome<N> {
         Self {
             start,
             last: start.x,
-            last_p: SMatrix::from_diagonal(&start.sd.component_mul(&start.sd)),
+            last_p: start.covariance(),
             log_likelihood: 0.0,
             nis_mean: 0.0,
             pruned_at: Some((0, t0)),
@@ -913,7 +918,7 @@ pub fn run_bank<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .map(|start| {
             let mut ukf = template.clone();
             ukf.x = start.x;
-            ukf.p = nalgebra::SMatrix::from_diagonal(&start.sd.component_mul(&start.sd));
+            ukf.p = start.covariance();
             Running {
                 outcome: Outcome {
                     start: *start,
@@ -1087,8 +1092,8 @@ pub fn judge<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 
 /// Whether two hypotheses' final objects lie at different places: their centres more than
 /// [`SAME_PLACE`] apart and their difference Δc beyond its uncertainty,
-/// Δcᵀ (Σ_a + Σ_b)⁻¹ Δc > [`DISTINCT_CHI2`], with Σ each centre's covariance J P Jᵀ (J the
-/// centre's Jacobian in the state). Two filters that settled in one basin a few millimetres
+/// Δcᵀ (Σ_a + Σ_b)⁻¹ Δc > [`DISTINCT_CHI2`], with Σ each centre's first-order covariance
+/// ([`refine::center_covariance`]). Two filters that settled in one basin a few millimetres
 /// apart, each within the other's σ, are the same answer, not an ambiguity. Without a usable
 /// covariance the distance alone decides.
 pub fn elsewhere<const N: usize, const M: usize, S: StaticWorld<N, M>>(
@@ -1100,33 +1105,19 @@ pub fn elsewhere<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     if difference.norm() <= SAME_PLACE {
         return false;
     }
-    let covariance = center_covariance(system, &a.last, &a.last_p)
-        + center_covariance(system, &b.last, &b.last_p);
+    let o = system.object_offset();
+    // Each is (var x, var y, cov xy).
+    let ca = refine::center_covariance(&a.last_p, &a.last, o);
+    let cb = refine::center_covariance(&b.last_p, &b.last, o);
+    let xy = ca[2] + cb[2];
+    let covariance = nalgebra::Matrix2::new(ca[0] + cb[0], xy, xy, ca[1] + cb[1]);
+    if !covariance.iter().all(|v| v.is_finite()) {
+        return true;
+    }
     match covariance.cholesky() {
-        Some(factor) if covariance.iter().all(|v| v.is_finite()) => {
-            difference.dot(&factor.solve(&difference)) > DISTINCT_CHI2
-        }
-        _ => true,
+        Some(factor) => difference.dot(&factor.solve(&difference)) > DISTINCT_CHI2,
+        None => true,
     }
-}
-
-/// The covariance J P Jᵀ of the object's centre ([`StaticWorld::center`]) at the state `x` of
-/// covariance `p`, J by central differences.
-fn center_covariance<const N: usize, const M: usize, S: StaticWorld<N, M>>(
-    system: &S,
-    x: &SVector<f64, N>,
-    p: &SMatrix<f64, N, N>,
-) -> nalgebra::Matrix2<f64> {
-    let mut jacobian = SMatrix::<f64, 2, N>::zeros();
-    for i in 0..N {
-        let step = 1e-7 * (1.0 + x[i].abs());
-        let (mut plus, mut minus) = (*x, *x);
-        plus[i] += step;
-        minus[i] -= step;
-        let column = (system.center(&plus) - system.center(&minus)) / (2.0 * step);
-        jacobian.set_column(i, &column);
-    }
-    jacobian * p * jacobian.transpose()
 }
 
 /// Whether two states put the object (centre and radius) and every other length within

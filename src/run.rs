@@ -533,7 +533,7 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     let rows = source.rows();
     let mut ukf = template.clone();
     ukf.x = start.x;
-    ukf.p = SMatrix::from_diagonal(&start.sd.component_mul(&start.sd));
+    ukf.p = start.covariance();
     let mut pass = FilterPass {
         last_p: ukf.p,
         steps: Vec::with_capacity(if keep { rows } else { 0 }),
