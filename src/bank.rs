@@ -355,7 +355,8 @@ fn reach<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .par_iter()
         .map(|&(i, side)| {
             let bearing = std::f64::consts::PI * i as f64 / 8.0;
-            let direction = Vector2::new(bearing.cos(), side * bearing.sin());
+            let (sin, cos) = crate::model::trig::sin_cos(bearing);
+            let direction = Vector2::new(cos, side * sin);
             // Bisection between a distance that is seen and one that is not.
             let (mut near, mut far) = (spread.probe_length, 64.0 * spread.probe_length);
             if !seen(direction * near) {
@@ -573,7 +574,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 background,
                 x,
                 pose,
-                to_sensor: nalgebra::Rotation2::new(-pose.heading),
+                to_sensor: crate::model::trig::rotation(-pose.heading),
             })
         })
         .collect();

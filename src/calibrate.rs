@@ -18,7 +18,7 @@ use crate::experiment::Experiment;
 use crate::model::{Corner, World};
 use crate::scenario::Scenario;
 use crate::world::dead_reckon;
-use nalgebra::{Rotation2, SVector};
+use nalgebra::SVector;
 
 /// Fewest rows with every current that a calibration accepts: the noise level's own relative
 /// error is about 1/√(2N), 7 % at 100 rows.
@@ -105,7 +105,7 @@ fn calibrate_with<const M: usize>(
     let mut pairs: Vec<(SVector<f64, M>, SVector<f64, M>)> = Vec::with_capacity(rows.len());
     for &k in &rows {
         let corner = walls.map(|w| {
-            let q = Rotation2::new(w.theta_c) * poses[k].position;
+            let q = crate::model::trig::rotation(w.theta_c) * poses[k].position;
             Corner {
                 dx: w.dx - q.x,
                 dy: w.dy - q.y,

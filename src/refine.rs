@@ -12,7 +12,7 @@
 use crate::experiment::Experiment;
 use crate::model::{Pose, Sphere, wrap_angle};
 use crate::world::{Background, StaticWorld};
-use nalgebra::{Matrix2, Rotation2, SMatrix, SVector, Vector2};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 use rayon::prelude::*;
 
 /// Most LM iterations (accepted or rejected steps).
@@ -188,7 +188,7 @@ fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     background: &Background<M>,
 ) -> Option<SMatrix<f64, M, N>> {
     let o = system.object_offset();
-    let to_sensor = Rotation2::new(-pose.heading);
+    let to_sensor = crate::model::trig::rotation(-pose.heading);
     let sphere_at = |center: &Vector2<f64>, radius: f64| Sphere {
         center: to_sensor * (center - pose.position),
         radius,
@@ -538,7 +538,7 @@ pub fn center_covariance<const N: usize>(
     offset: usize,
 ) -> [f64; 3] {
     let (d, theta) = (x[offset], x[offset + 1]);
-    let (sin, cos) = theta.sin_cos();
+    let (sin, cos) = crate::model::trig::sin_cos(theta);
     let j = Matrix2::new(cos, -d * sin, sin, d * cos);
     let block = p.fixed_view::<2, 2>(offset, offset).into_owned();
     let c = j * block * j.transpose();

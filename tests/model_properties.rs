@@ -273,3 +273,50 @@ fn the_kernel_terms_add_up_to_the_model() {
         max_relative = 1e-14
     );
 }
+
+/// Distance from `value` to `reference` in units of the spacing of doubles at `reference`.
+fn ulps(value: f64, reference: f64) -> f64 {
+    let magnitude = reference.abs().max(f64::MIN_POSITIVE);
+    let spacing = f64::from_bits(magnitude.to_bits() + 1) - magnitude;
+    (value - reference).abs() / spacing
+}
+
+#[test]
+fn the_models_sine_and_cosine_are_within_two_ulp_of_the_platforms() {
+    use elocate::model::trig::{REDUCED_RANGE, sin_cos};
+    // The platform's libm (glibc's are correctly rounded to within half an ulp or so) is the
+    // oracle: angles across the filter's range, densely, and out to the reduced range.
+    let mut worst = (0.0_f64, 0.0_f64);
+    let mut check = |x: f64| {
+        let (s, c) = sin_cos(x);
+        let (s0, c0) = x.sin_cos();
+        let error = ulps(s, s0).max(ulps(c, c0));
+        if error > worst.0 {
+            worst = (error, x);
+        }
+    };
+    for k in -200_000..=200_000 {
+        check(k as f64 * (4.0 * PI / 200_000.0) + 1e-7);
+    }
+    for k in 0..=100_000 {
+        let x = REDUCED_RANGE * (k as f64 / 100_000.0).powi(3);
+        check(x);
+        check(-x);
+    }
+    for x in [0.0, PI / 6.0, PI / 4.0, PI / 2.0, PI, 1.0e-300, 1e-8, 3.0] {
+        check(x);
+        check(-x);
+    }
+    assert!(worst.0 <= 2.0, "{} ulp at x = {}", worst.0, worst.1);
+    // Exact values.
+    assert_eq!(sin_cos(0.0), (0.0, 1.0));
+    assert_eq!(sin_cos(PI / 2.0).0, 1.0);
+    assert_eq!(sin_cos(PI).1, -1.0);
+    assert!((sin_cos(PI / 6.0).0 - 0.5).abs() <= f64::EPSILON / 2.0);
+    // Beyond the reduced range, and for non-finite angles, the platform's values.
+    for x in [2.0 * REDUCED_RANGE, -1e300, f64::INFINITY, f64::NAN] {
+        let (s, c) = sin_cos(x);
+        let (s0, c0) = x.sin_cos();
+        assert!(s.to_bits() == s0.to_bits() && c.to_bits() == c0.to_bits());
+    }
+}

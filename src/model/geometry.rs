@@ -111,8 +111,9 @@ impl Sphere {
     /// The sphere of the state (d, θ, a): c = (d cos θ, d sin θ).
     #[inline]
     pub fn from_polar(d: f64, theta: f64, radius: f64) -> Self {
+        let (sin, cos) = super::trig::sin_cos(theta);
         Self {
-            center: Vector2::new(d * theta.cos(), d * theta.sin()),
+            center: Vector2::new(d * cos, d * sin),
             radius,
         }
     }
@@ -134,7 +135,7 @@ impl Corner {
     /// Rot(θc), sensor frame to corner frame.
     #[inline]
     pub fn rotation(&self) -> Rotation2<f64> {
-        Rotation2::new(self.theta_c)
+        super::trig::rotation(self.theta_c)
     }
 
     /// P = Rot(θc) p: a sensor-frame point in the corner frame.
@@ -146,7 +147,7 @@ impl Corner {
     /// The inverse map, corner frame to sensor frame: p = Rot(−θc) P.
     #[inline]
     pub fn to_sensor_frame(&self, p: &Vector2<f64>) -> Vector2<f64> {
-        Rotation2::new(-self.theta_c) * p
+        super::trig::rotation(-self.theta_c) * p
     }
 
     /// Smallest margin, over electrodes, of `min(dx − X_i, dy − Y_i) − r_i`; negative when an

@@ -167,15 +167,19 @@ pub fn wall_resistance<const M: usize>(
         |(xi, yi, off_xi, off_yi), (xj, yj, off_xj, off_yj), same| {
             let sx = off_xi + off_xj;
             let sy = off_yi + off_yj;
-            if same {
-                // An electrode and its own images: dx = dy = 0, and √(s²) = |s| exactly.
-                return 1.0 / sx.abs() + 1.0 / sy.abs() + 1.0 / (sx * sx + sy * sy).sqrt();
-            }
-            let dx = xi - xj;
-            let dy = yi - yj;
-            1.0 / (sx * sx + dy * dy).sqrt()
-                + 1.0 / (dx * dx + sy * sy).sqrt()
-                + 1.0 / (sx * sx + sy * sy).sqrt()
+            // The three images' distances p, q, w (for an electrode and its own images dx = dy = 0
+            // and √(s²) = |s| exactly), their reciprocals summed over one division:
+            // 1/p + 1/q + 1/w = (qw + pw + pq) / (pqw).
+            let (p, q) = if same {
+                (sx.abs(), sy.abs())
+            } else {
+                let dx = xi - xj;
+                let dy = yi - yj;
+                ((sx * sx + dy * dy).sqrt(), (dx * dx + sy * sy).sqrt())
+            };
+            let w = (sx * sx + sy * sy).sqrt();
+            let pq = p * q;
+            (pq + (p + q) * w) / (pq * w)
         },
     ) * scale
 }

@@ -7,6 +7,7 @@ pub mod geometry;
 pub mod kernel;
 pub mod measurement;
 pub mod motion;
+pub mod trig;
 
 pub use geometry::{Corner, Electrode, MAX_SPHERES, ObjectConductivity, Probe, Sphere, World};
 pub use kernel::{free_space_resistance, sphere_resistance, wall_resistance};

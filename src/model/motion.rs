@@ -17,13 +17,13 @@ impl Pose {
     /// A world point expressed in the sensor frame: Rot(−ψ)(p − position).
     #[inline]
     pub fn world_to_sensor(&self, p: &Vector2<f64>) -> Vector2<f64> {
-        nalgebra::Rotation2::new(-self.heading) * (p - self.position)
+        super::trig::rotation(-self.heading) * (p - self.position)
     }
 
     /// A sensor-frame point expressed in the world frame: position + Rot(ψ) p.
     #[inline]
     pub fn sensor_to_world(&self, p: &Vector2<f64>) -> Vector2<f64> {
-        self.position + nalgebra::Rotation2::new(self.heading) * p
+        self.position + super::trig::rotation(self.heading) * p
     }
 }
 

@@ -9,9 +9,10 @@ use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::{System, observe_each, propagate_each};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
+use crate::model::trig::{rotation, sin_cos};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
 use crate::world::{Background, Foreground, StaticWorld, polar_at};
-use nalgebra::{Rotation2, SMatrix, SVector, Vector2};
+use nalgebra::{SMatrix, SVector, Vector2};
 
 /// The control of a row: forward speed V (m/s) and yaw rate ω (rad/s, > 0 turns left).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,7 +80,7 @@ impl SharedSinCos {
     fn new(angle: f64) -> Self {
         Self {
             angle,
-            sin_cos: angle.sin_cos(),
+            sin_cos: sin_cos(angle),
         }
     }
 
@@ -88,7 +89,7 @@ impl SharedSinCos {
         if angle.to_bits() == self.angle.to_bits() {
             self.sin_cos
         } else {
-            angle.sin_cos()
+            sin_cos(angle)
         }
     }
 }
@@ -173,7 +174,7 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
 
     fn propagate(&self, x: &SVector<f64, N>, u: &Control, dt: f64) -> SVector<f64, N> {
         let o = SPHERE_OBJECT;
-        sphere_step(x, o, u, dt, x[o + 1].sin_cos())
+        sphere_step(x, o, u, dt, sin_cos(x[o + 1]))
     }
 
     /// The sigma points along the radius's column (and the contrast's) keep the centre's θ.
@@ -240,7 +241,7 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
 
     fn propagate(&self, x: &SVector<f64, N>, u: &Control, dt: f64) -> SVector<f64, N> {
         let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
-        corner_step(x, u, dt, x[w + 2].sin_cos(), x[o + 1].sin_cos())
+        corner_step(x, u, dt, sin_cos(x[w + 2]), sin_cos(x[o + 1]))
     }
 
     /// The sigma points along the object's columns keep the centre's θc, and those along the
@@ -379,7 +380,8 @@ fn transport_object<const N: usize>(
     o: usize,
     pose: &Pose,
 ) {
-    let world = Vector2::new(x0[o] * x0[o + 1].cos(), x0[o] * x0[o + 1].sin());
+    let (sin, cos) = sin_cos(x0[o + 1]);
+    let world = Vector2::new(x0[o] * cos, x0[o] * sin);
     let (d, theta) = polar_at(&world, pose);
     x[o] = d;
     x[o + 1] = theta;
@@ -390,7 +392,7 @@ fn transport_object<const N: usize>(
 /// corner's [`StaticWorld`] impl).
 fn transport_walls<const N: usize>(x0: &SVector<f64, N>, x: &mut SVector<f64, N>, pose: &Pose) {
     let w = CORNER_WALLS;
-    let q = Rotation2::new(x0[w + 2]) * pose.position;
+    let q = rotation(x0[w + 2]) * pose.position;
     x[w] = x0[w] - q.x;
     x[w + 1] = x0[w + 1] - q.y;
     x[w + 2] = wrap_angle(x0[w + 2] + pose.heading);
@@ -403,7 +405,8 @@ fn transport_object_back<const N: usize>(
     o: usize,
     pose: &Pose,
 ) {
-    let sensor = Vector2::new(x[o] * x[o + 1].cos(), x[o] * x[o + 1].sin());
+    let (sin, cos) = sin_cos(x[o + 1]);
+    let sensor = Vector2::new(x[o] * cos, x[o] * sin);
     let world = pose.sensor_to_world(&sensor);
     x0[o] = world.norm();
     x0[o + 1] = world.y.atan2(world.x);
@@ -464,7 +467,7 @@ impl<const N: usize, const M: usize> StaticWorld<N, M> for CornerSystem<M> {
         let w = CORNER_WALLS;
         let mut x0 = *x;
         x0[w + 2] = wrap_angle(x[w + 2] - pose.heading);
-        let q = Rotation2::new(x0[w + 2]) * pose.position;
+        let q = rotation(x0[w + 2]) * pose.position;
         x0[w] = x[w] + q.x;
         x0[w + 1] = x[w + 1] + q.y;
         transport_object_back(x, &mut x0, CORNER_OBJECT, pose);
