@@ -105,8 +105,7 @@ pub trait StaticWorld<const N: usize, const M: usize>: System<N, M, Control = Co
     /// The object's centre in the sensor frame of the state `x`.
     fn center(&self, x: &SVector<f64, N>) -> Vector2<f64> {
         let o = self.object_offset();
-        let (sin, cos) = crate::model::trig::sin_cos(x[o + 1]);
-        Vector2::new(x[o] * cos, x[o] * sin)
+        crate::model::trig::polar_point(x[o], x[o + 1])
     }
 }
 

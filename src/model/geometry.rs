@@ -111,9 +111,8 @@ impl Sphere {
     /// The sphere of the state (d, θ, a): c = (d cos θ, d sin θ).
     #[inline]
     pub fn from_polar(d: f64, theta: f64, radius: f64) -> Self {
-        let (sin, cos) = super::trig::sin_cos(theta);
         Self {
-            center: Vector2::new(d * cos, d * sin),
+            center: super::trig::polar_point(d, theta),
             radius,
         }
     }

@@ -6,7 +6,7 @@
 //! also saves and restores the rounding mode). Larger, infinite and NaN angles go to the
 //! platform's `sin_cos`.
 
-use nalgebra::{Matrix2, Rotation2};
+use nalgebra::{Matrix2, Rotation2, Vector2};
 use std::f64::consts::{FRAC_2_PI, FRAC_PI_2};
 
 /// Largest |x| reduced here: k = round(2x/π) stays below 2²⁰, so that k times each part of π/2
@@ -77,6 +77,13 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
         2 => (-sin, -cos),
         _ => (-cos, sin),
     }
+}
+
+/// The point at distance `d` and bearing `theta`: (d cos θ, d sin θ), through [`sin_cos`].
+#[inline]
+pub fn polar_point(d: f64, theta: f64) -> Vector2<f64> {
+    let (sin, cos) = sin_cos(theta);
+    Vector2::new(d * cos, d * sin)
 }
 
 /// The rotation by `angle` (as `Rotation2::new`, through [`sin_cos`]).

@@ -3,7 +3,7 @@
 //! every electrode at least its radius inside both walls. One guard is ours: d ≥ 1 mm, so that
 //! the bearing rate V sin θ / d of SPEC §3 stays finite.
 
-use crate::model::trig::sin_cos;
+use crate::model::trig::polar_point;
 use crate::model::{Corner, Probe, Sphere, wrap_angle};
 use nalgebra::Vector2;
 
@@ -55,8 +55,7 @@ pub fn project_sphere<const M: usize>(
     if *d - *a >= reach {
         return moved;
     }
-    let (sin, cos) = sin_cos(*theta);
-    let mut center = Vector2::new(*d * cos, *d * sin);
+    let mut center = polar_point(*d, *theta);
     let mut pushed = false;
     for _ in 0..4 {
         let mut pass_moved = false;

@@ -9,10 +9,10 @@ use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::{System, observe_each, propagate_each};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
-use crate::model::trig::{rotation, sin_cos};
+use crate::model::trig::{polar_point, rotation, sin_cos};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
 use crate::world::{Background, Foreground, StaticWorld, polar_at};
-use nalgebra::{SMatrix, SVector, Vector2};
+use nalgebra::{SMatrix, SVector};
 
 /// The control of a row: forward speed V (m/s) and yaw rate ω (rad/s, > 0 turns left).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -380,8 +380,7 @@ fn transport_object<const N: usize>(
     o: usize,
     pose: &Pose,
 ) {
-    let (sin, cos) = sin_cos(x0[o + 1]);
-    let world = Vector2::new(x0[o] * cos, x0[o] * sin);
+    let world = polar_point(x0[o], x0[o + 1]);
     let (d, theta) = polar_at(&world, pose);
     x[o] = d;
     x[o + 1] = theta;
@@ -405,8 +404,7 @@ fn transport_object_back<const N: usize>(
     o: usize,
     pose: &Pose,
 ) {
-    let (sin, cos) = sin_cos(x[o + 1]);
-    let sensor = Vector2::new(x[o] * cos, x[o] * sin);
+    let sensor = polar_point(x[o], x[o + 1]);
     let world = pose.sensor_to_world(&sensor);
     x0[o] = world.norm();
     x0[o + 1] = world.y.atan2(world.x);
