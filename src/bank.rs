@@ -11,8 +11,10 @@
 //! scenario's `initial` and its mirror image run unless the best fit explains the record to its
 //! noise (a χ² test over up to [`GOODNESS_ROWS`] rows, [`explains`]). The filters then run side by side
 //! over the record; a hypothesis that falls [`PRUNE_NATS`] behind the best, or that has
-//! converged onto a better one, is dropped. Generic over any [`StaticWorld`]; it knows nothing
-//! about electrodes.
+//! converged onto a better one, is dropped. When no grid fit explains the record, the caller
+//! searches again with the other states (a corner's walls) held where a filter or the scenario
+//! puts them ([`Around::Held`]). Generic over any [`StaticWorld`]; it knows nothing about
+//! electrodes.
 
 use crate::error::Error;
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
@@ -92,6 +94,9 @@ pub enum Origin {
     Mirror,
     /// A cell of the static-world grid.
     Grid,
+    /// A cell of the second grid search, made around the other states (a corner's walls) that
+    /// the first search's best filter found (see [`Around::Held`]).
+    Regrid,
     /// The static-world fit of the whole record from the best hypothesis (the final filter's
     /// start when the object's contrast is estimated).
     Refined,
@@ -104,6 +109,7 @@ impl Origin {
             Self::Initial => "initial",
             Self::Mirror => "mirror",
             Self::Grid => "grid",
+            Self::Regrid => "regrid",
             Self::Refined => "refined",
         }
     }
@@ -429,9 +435,10 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// best cells of a static-world grid, `size` in all, each with the screen's verdict.
 ///
 /// The grid is square, with spacing h = reach / 8, over the points within `reach` of the
-/// dead-reckoned path (at most 4,000 cells: h grows until they fit). First the states other than
-/// the object's (a corner's walls) are fitted to the scored rows without an object, by three
-/// Gauss–Newton steps from `base` with its σ as a prior. Each cell is then scored by
+/// dead-reckoned path (at most 4,000 cells: h grows until they fit). First, with
+/// [`Around::Fitted`], the states other than the object's (a corner's walls) are fitted to the
+/// scored rows without an object, by three Gauss–Newton steps from `base` with its σ as a prior;
+/// with [`Around::Held`] they stay at `base`. Each cell is then scored by
 /// Σ_k |r_k − s p_k − W_k δw|² + |δw/σ_w|² over at most `rows_scored` rows: r_k is the whitened
 /// record minus the model without the object, p_k the whitened perturbation of a reference
 /// sphere (radius ℓ/10) at the cell, W_k the Jacobian of the model without the object with
@@ -461,23 +468,31 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     given: &[Start<N>],
     size: usize,
     evaluations: usize,
-) -> Vec<Candidate<N>> {
+    around: Around,
+) -> Starts<N> {
     let count = size.saturating_sub(given.len());
     let o = system.object_offset();
     // With the contrast estimated, cells are scored with an insulating reference (χ = −½); a
     // negative amplitude then means a conductor. The contrast belongs to the object: it is not
     // one of the other states fitted without it.
     let contrast = system.contrast_index();
-    let others: Vec<usize> = (0..N)
-        .filter(|i| !(o..o + 3).contains(i) && Some(*i) != contrast)
-        .collect();
+    let others = other_states(system);
     let k_others = others.len();
+    let origin = match around {
+        Around::Fitted => Origin::Grid,
+        Around::Held => Origin::Regrid,
+    };
+    // Without a grid (no cell can be scored), the given starts run as they are.
+    let unsearched = |given: &[Start<N>]| Starts {
+        candidates: unscreened(given),
+        explained: false,
+    };
     let mut far = with_object(base, o, &Vector2::new(1e3, 0.0), MIN_RADIUS);
     if let Some(c) = contrast {
         far[c] = -0.5;
     }
     let Some(free) = system.observe(&far) else {
-        return unscreened(given);
+        return unsearched(given);
     };
     let reach = reach(system, &far, spread, inv_sd, &free);
 
@@ -499,7 +514,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .filter(|c| near_path(c))
         .collect();
     if cells.is_empty() {
-        return unscreened(given);
+        return unsearched(given);
     }
 
     // The rows scored, with their measurements and 1/σ (zero for a missing cell), gathered
@@ -509,7 +524,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         source,
         [(evaluations / cells.len()).clamp(32, 4096), GOODNESS_ROWS],
     ) else {
-        return unscreened(given);
+        return unsearched(given);
     };
     let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> = (0..experiment.rows())
         .filter_map(|k| {
@@ -524,8 +539,9 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let prior =
         DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
 
-    // The other states fitted without an object, the prior keeping them near `base`.
-    if k_others > 0 {
+    // The other states fitted without an object, the prior keeping them near `base`; held
+    // where a filter has found them.
+    if k_others > 0 && around == Around::Fitted {
         for _ in 0..3 {
             let mut a = DMatrix::<f64>::from_diagonal(&prior);
             let mut g = DVector::<f64>::from_iterator(
@@ -710,7 +726,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             }
             match refine::fit_bounded(system, &record, &x, CELL_ITERATIONS, spread.radius_range.1) {
                 Ok(fit) => Fitted {
-                    start: Start::from_fit(system, &fit, Origin::Grid),
+                    start: Start::from_fit(system, &fit, origin),
                     fit: Some((fit.cost, fit.rows)),
                     center: system.center(&fit.x0),
                 },
@@ -719,11 +735,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     sd[o] = 0.6 * h;
                     sd[o + 1] = (0.6 * h / cell.norm().max(h)).min(0.5);
                     sd[o + 2] = (0.5 * a.abs()).clamp(2e-3, 1e-2);
-                    let start = Start {
-                        x,
-                        sd,
-                        origin: Origin::Grid,
-                    };
+                    let start = Start { x, sd, origin };
                     Fitted {
                         start,
                         fit: None,
@@ -785,7 +797,57 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         })
         .collect();
     candidates.extend(screen(fitted, count, source.counts().measured_rows));
-    candidates
+    Starts {
+        candidates,
+        explained: explained.is_some(),
+    }
+}
+
+/// What the grid search gives: the starts, each with the screen's verdict, and whether the
+/// best grid fit explains the record to its noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Starts<const N: usize> {
+    /// The given starts, then the grid's.
+    pub candidates: Vec<Candidate<N>>,
+    /// Whether the best grid fit explains the record to its noise (see [`explains`]).
+    pub explained: bool,
+}
+
+/// Where the grid search takes the states other than the object's (a corner's walls).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Around {
+    /// Fitted without an object from the scenario's first estimate (the first search). A strong
+    /// object pulls such a fit far off (measured on simulated corners: a wall 3 cm from the
+    /// probe where it lies at 12–14 cm), and every cell is then scored around the wrong walls.
+    Fitted,
+    /// Held at a filter's estimate (the second search): no fit without the object, which would
+    /// pull them off again. Each cell still moves them within `base_sd`, as in the first.
+    Held,
+}
+
+/// The states other than the object's (and its contrast's): a corner's walls; none for a
+/// sphere in open water.
+pub fn other_states<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+) -> Vec<usize> {
+    let o = system.object_offset();
+    let contrast = system.contrast_index();
+    (0..N)
+        .filter(|i| !(o..o + 3).contains(i) && Some(*i) != contrast)
+        .collect()
+}
+
+/// The hypothesis [`judge`] would rank first before its tie-break by the user's first
+/// estimate: complete before stopped, run before screened, then by log-likelihood.
+pub fn leader<const N: usize>(outcomes: &[Outcome<N>]) -> Option<&Outcome<N>> {
+    outcomes.iter().min_by(|a, b| rank(a, b))
+}
+
+fn rank<const N: usize>(a: &Outcome<N>, b: &Outcome<N>) -> std::cmp::Ordering {
+    b.complete()
+        .cmp(&a.complete())
+        .then(a.screened.is_some().cmp(&b.screened.is_some()))
+        .then(b.log_likelihood.total_cmp(&a.log_likelihood))
 }
 
 /// A grid start and the static-world fit from its cell: (Σ|r|², rows) and the fitted object
@@ -1043,12 +1105,7 @@ pub fn judge<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     prior: Option<&Start<N>>,
     last_pose: &Pose,
 ) -> Verdict<N> {
-    outcomes.sort_by(|a, b| {
-        b.complete()
-            .cmp(&a.complete())
-            .then(a.screened.is_some().cmp(&b.screened.is_some()))
-            .then(b.log_likelihood.total_cmp(&a.log_likelihood))
-    });
+    outcomes.sort_by(rank);
     // Among the hypotheses the record cannot tell from the best, the user's first estimate
     // decides: the one whose world (at the first row) lies nearest it, in its σ, comes first.
     if let (Some(prior), Some(top)) = (prior, outcomes.first().map(|b| b.log_likelihood)) {

@@ -5,7 +5,7 @@
 //! [`RunOutput`] (what the sinks iterate, whichever estimator made them), and a streamed run
 //! writes them as they come ([`crate::output::stream`]).
 
-use crate::bank::{self, Origin, Outcome, Spread, Start, Verdict};
+use crate::bank::{self, Around, Candidate, Origin, Outcome, Spread, Start, Verdict};
 use crate::error::{Error, InputError, Location};
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
 use crate::filter::{SmootherStep, System, Ukf, rts_smooth};
@@ -585,6 +585,46 @@ fn filter_pass<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     Ok(pass)
 }
 
+/// The starts the screen lets run.
+fn unscreened_starts<const N: usize>(candidates: &[Candidate<N>]) -> Vec<Start<N>> {
+    candidates
+        .iter()
+        .filter(|c| c.screened.is_none())
+        .map(|c| c.start)
+        .collect()
+}
+
+/// The starts the screen left out, as hypotheses stopped at the first row.
+fn screened_outcomes<const N: usize>(
+    candidates: &[Candidate<N>],
+    first_time: f64,
+) -> impl Iterator<Item = Outcome<N>> + '_ {
+    candidates.iter().filter_map(move |c| {
+        c.screened
+            .map(|reason| Outcome::screened_out(c.start, reason, first_time))
+    })
+}
+
+/// Where the second search holds the other states (a corner's walls): the best hypothesis's
+/// last estimate of them carried back to the first row, with three times its last σ (at least
+/// 1 mm, or 5 mrad for an angle); the object's states keep the scenario's `base` and `base_sd`.
+fn held_at<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    best: &Outcome<N>,
+    last_pose: &crate::model::Pose,
+    base: &SVector<f64, N>,
+    base_sd: &SVector<f64, N>,
+) -> (SVector<f64, N>, SVector<f64, N>) {
+    let found = system.transport_back(&best.last, last_pose);
+    let (mut held, mut held_sd) = (*base, *base_sd);
+    for i in bank::other_states(system) {
+        let floor = if system.is_angle(i) { 5e-3 } else { 1e-3 };
+        held[i] = found[i];
+        held_sd[i] = (3.0 * best.last_p[(i, i)].max(0.0).sqrt()).max(floor);
+    }
+    (held, held_sd)
+}
+
 /// Most rows × hypotheses whose filter rows the bank keeps (a corner row is 376 bytes: 25 MB).
 pub const KEPT_ROWS: usize = 1 << 16;
 
@@ -698,23 +738,25 @@ where
                 });
                 given_starts.truncate(size);
             }
-            let candidates = bank::starts(
-                system,
-                source,
-                &path,
-                &inv_sd,
-                &template.x,
-                &SVector::from_column_slice(&settings.initial_sd),
-                &spread(scenario),
-                &given_starts,
-                size,
-                bank::grid_evaluations(rows, N),
-            );
-            let running: Vec<Start<N>> = candidates
-                .iter()
-                .filter(|c| c.screened.is_none())
-                .map(|c| c.start)
-                .collect();
+            let initial_sd = SVector::from_column_slice(&settings.initial_sd);
+            let search =
+                |base: &SVector<f64, N>, base_sd: &SVector<f64, N>, given: &[Start<N>], around| {
+                    bank::starts(
+                        system,
+                        source,
+                        &path,
+                        &inv_sd,
+                        base,
+                        base_sd,
+                        &spread(scenario),
+                        given,
+                        size,
+                        bank::grid_evaluations(rows, N),
+                        around,
+                    )
+                };
+            let first = search(&template.x, &initial_sd, &given_starts, Around::Fitted);
+            let running = unscreened_starts(&first.candidates);
             if running.is_empty() {
                 return Err(InputError::at(
                     Location::WholeFile(scenario.path.clone()),
@@ -722,14 +764,25 @@ where
                 )
                 .into());
             }
-            let screened = candidates.iter().filter_map(|c| {
-                c.screened
-                    .map(|reason| Outcome::screened_out(c.start, reason, path.first_time))
-            });
+            // When no grid fit explains the record, the grid's other states (a corner's walls)
+            // may be far off: the search runs again, holding them where the best filter found
+            // them and where the scenario puts them.
+            let search_again = !first.explained && !bank::other_states(system).is_empty();
+            // A short record in memory: the bank keeps its filters' rows, and the winner's
+            // table is made from them instead of by running its filter again.
+            let keep_rows = |hypotheses: usize| {
+                !keep && run.memory.is_some() && rows.saturating_mul(hypotheses) <= KEPT_ROWS
+            };
             // The run's table is the bank's filter's unless the contrast's refinement restarts
-            // it: a lone hypothesis then streams its rows into the sink as it goes.
+            // it, or a second search may find a better one: a lone hypothesis then streams its
+            // rows into the sink as it goes.
             let final_is_bank = system.contrast_index().is_none() || run.memory.is_none();
-            let mut outcomes = if let ([only], true) = (running.as_slice(), final_is_bank) {
+            let lone = if final_is_bank && !search_again {
+                running.first().filter(|_| running.len() == 1)
+            } else {
+                None
+            };
+            let mut outcomes = if let Some(only) = lone {
                 let mut done =
                     filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
                 let outcome = done.outcome(*only);
@@ -743,14 +796,25 @@ where
                     source,
                     &running,
                     &frames,
-                    // A short record in memory: the bank keeps its filters' rows, and the
-                    // winner's table is made from them instead of by running its filter again.
-                    !keep
-                        && run.memory.is_some()
-                        && rows.saturating_mul(running.len()) <= KEPT_ROWS,
+                    keep_rows(running.len()),
                 )?
             };
-            outcomes.extend(screened);
+            outcomes.extend(screened_outcomes(&first.candidates, path.first_time));
+            if search_again && let Some(best) = bank::leader(&outcomes) {
+                // Around the best filter's walls, and around the scenario's own (which the
+                // fit without an object may have left far behind).
+                let (base, base_sd) = held_at(system, best, &path.last, &template.x, &initial_sd);
+                let mut second = search(&base, &base_sd, &[], Around::Held).candidates;
+                second.extend(search(&template.x, &initial_sd, &[], Around::Held).candidates);
+                let rerun = unscreened_starts(&second);
+                if !rerun.is_empty() {
+                    let kept = keep_rows(running.len() + rerun.len());
+                    outcomes.extend(bank::run_bank(
+                        system, &template, &q, source, &rerun, &frames, kept,
+                    )?);
+                }
+                outcomes.extend(screened_outcomes(&second, path.first_time));
+            }
             let verdict = bank::judge(system, outcomes, given.as_ref(), &path.last);
             (verdict.outcomes[0].start, Some(verdict), Some(path.last))
         }

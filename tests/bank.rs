@@ -7,6 +7,7 @@ mod common;
 
 use assert_cmd::Command;
 use common::repo;
+use elocate::bank::Origin;
 use elocate::experiment::Experiment;
 use elocate::run::{RunOptions, RunOutput, position_error, run};
 use elocate::scenario::Scenario;
@@ -138,6 +139,53 @@ fn from_thirty_poor_first_estimates_in_a_corner_at_least_29_end_within_2_mm() {
     assert!(bank >= 29, "{bank} of 30 within 2 mm");
     let single = count("off");
     assert!(single <= 3, "the single filter: {single} of 30");
+}
+
+/// Three simulated corners (the bundled scenario's probe, path and first estimates; each sphere
+/// at least 2 cm inside both walls) where the first search's fit of the walls without an object
+/// goes far off and no grid fit explains the record. The second search, holding the walls where
+/// the best filter found them and where the scenario puts them, ends within 2 mm of the truth
+/// (measured 0.63, 0.24 and 0.04 mm), from a `regrid` start; every hypothesis of the first
+/// search that ran to the end stops more than 10 mm off (measured 12.2, 109.5 and 100.4 mm at
+/// the closest).
+#[test]
+fn where_the_walls_fit_without_an_object_goes_astray_the_second_search_finds_the_sphere() {
+    let path = "scenarios/corner.toml";
+    for (theta, d, a, dy, dx, theta_c, seed, measured) in [
+        (-0.565, 0.235, 0.024, 0.170, 0.443, -0.054, 225.0, 0.63e-3),
+        (-0.243, 0.225, 0.026, 0.133, 0.476, 0.070, 605.0, 0.24e-3),
+        (-0.524, 0.337, 0.035, 0.129, 0.500, -0.018, 155.0, 0.04e-3),
+    ] {
+        let overrides = [
+            set("truth.initial.theta", theta),
+            set("truth.initial.d", d),
+            set("truth.initial.a", a),
+            set("truth.initial.dy", dy),
+            set("truth.initial.dx", dx),
+            set("truth.initial.theta_c", theta_c),
+            set("simulate.seed", seed),
+        ];
+        let scenario = load(path, &overrides);
+        let experiment = elocate::simulate::simulate(&scenario, None).expect("simulate");
+        let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
+        let search = output.search.as_ref().unwrap();
+        assert_eq!(search.filter_start, Origin::Regrid, "seed {seed}");
+        let error = final_error(&output);
+        assert!(error < 2e-3, "seed {seed}: {error} m (measured {measured})");
+        let last = output.filter().records.last().unwrap();
+        let n = output.states();
+        let first_search = search
+            .hypotheses
+            .iter()
+            .filter(|h| h.origin != Origin::Regrid && h.pruned_at.is_none() && h.failure.is_none())
+            .filter(|h| h.screened.is_none())
+            .map(|h| position_error(output.scene, &h.final_state, &last.truth.unwrap()[..n]));
+        let closest = first_search.fold(f64::INFINITY, f64::min);
+        assert!(
+            closest > 1e-2,
+            "seed {seed}: the first search ends {closest} m off"
+        );
+    }
 }
 
 #[test]
@@ -337,7 +385,9 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
             given,
             8,
             bank::grid_evaluations(rows, 6),
+            bank::Around::Fitted,
         )
+        .candidates
     };
     let candidates = starts_of(&scenario, &[given, mirror]);
     assert_eq!(candidates.len(), 8);
