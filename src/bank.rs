@@ -1,7 +1,6 @@
 //! The bank of hypotheses (`[filter] search = "bank"`): several filters from different first
 //! estimates, each scored by the whole record's log-likelihood Σ_k log N(z_k; ẑ_k, S_k), so that
 //! the result does not depend on the first guess and a mirror image that fits as well is noticed.
-//!
 //! The starts are the scenario's `initial` (when given), its mirror image about the probe's axis,
 //! and the best cells of a static-world grid: every cell of a square grid over the places an
 //! object can be seen from the path is scored by the record's whitened residuals through the
@@ -94,8 +93,9 @@ pub enum Origin {
     Mirror,
     /// A cell of the static-world grid.
     Grid,
-    /// A cell of the second grid search, made around the other states (a corner's walls) that
-    /// the first search's best filter found (see [`Around::Held`]).
+    /// A cell of a second grid search, made around the other states (a corner's walls) held
+    /// where the first search's best filter found them or where the scenario's `initial` puts
+    /// them (see [`Around::Held`]).
     Regrid,
     /// The static-world fit of the whole record from the best hypothesis (the final filter's
     /// start when the object's contrast is estimated).
@@ -485,6 +485,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     // Without a grid (no cell can be scored), the given starts run as they are.
     let unsearched = |given: &[Start<N>]| Starts {
         candidates: unscreened(given),
+        gridded: false,
         explained: false,
     };
     let mut far = with_object(base, o, &Vector2::new(1e3, 0.0), MIN_RADIUS);
@@ -799,6 +800,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     candidates.extend(screen(fitted, count, source.counts().measured_rows));
     Starts {
         candidates,
+        gridded: true,
         explained: explained.is_some(),
     }
 }
@@ -809,7 +811,10 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
 pub struct Starts<const N: usize> {
     /// The given starts, then the grid's.
     pub candidates: Vec<Candidate<N>>,
-    /// Whether the best grid fit explains the record to its noise (see [`explains`]).
+    /// Whether a grid was made (false when no cell could be scored: the given starts only).
+    pub gridded: bool,
+    /// Whether the best grid fit explains the record to its noise (see [`explains`]); false
+    /// without a grid.
     pub explained: bool,
 }
 
@@ -817,11 +822,12 @@ pub struct Starts<const N: usize> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Around {
     /// Fitted without an object from the scenario's first estimate (the first search). A strong
-    /// object pulls such a fit far off (measured on simulated corners: a wall 3 cm from the
-    /// probe where it lies at 12–14 cm), and every cell is then scored around the wrong walls.
+    /// object pulls such a fit far off (measured on simulated corners: wall y 1.8–7.6 cm from the
+    /// probe where it lay at 12–21 cm), and every cell is then scored around the wrong walls.
     Fitted,
-    /// Held at a filter's estimate (the second search): no fit without the object, which would
-    /// pull them off again. Each cell still moves them within `base_sd`, as in the first.
+    /// Held at `base` (a second search: where the first search's best filter found them, or
+    /// where the scenario's `initial` puts them), with no fit without the object, which would
+    /// pull them off again. Each cell still corrects them to first order within `base_sd`.
     Held,
 }
 

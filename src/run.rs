@@ -767,7 +767,8 @@ where
             // When no grid fit explains the record, the grid's other states (a corner's walls)
             // may be far off: the search runs again, holding them where the best filter found
             // them and where the scenario puts them.
-            let search_again = !first.explained && !bank::other_states(system).is_empty();
+            let search_again =
+                first.gridded && !first.explained && !bank::other_states(system).is_empty();
             // A short record in memory: the bank keeps its filters' rows, and the winner's
             // table is made from them instead of by running its filter again.
             let keep_rows = |hypotheses: usize| {
@@ -800,11 +801,15 @@ where
                 )?
             };
             outcomes.extend(screened_outcomes(&first.candidates, path.first_time));
-            if search_again && let Some(best) = bank::leader(&outcomes) {
-                // Around the best filter's walls, and around the scenario's own (which the
-                // fit without an object may have left far behind).
-                let (base, base_sd) = held_at(system, best, &path.last, &template.x, &initial_sd);
-                let mut second = search(&base, &base_sd, &[], Around::Held).candidates;
+            if search_again {
+                // Around the best filter's walls (when a filter ran to the end), and around the
+                // scenario's own (which the fit without an object may have left far behind).
+                let mut second = Vec::new();
+                if let Some(best) = bank::leader(&outcomes).filter(|b| b.complete()) {
+                    let (base, base_sd) =
+                        held_at(system, best, &path.last, &template.x, &initial_sd);
+                    second = search(&base, &base_sd, &[], Around::Held).candidates;
+                }
                 second.extend(search(&template.x, &initial_sd, &[], Around::Held).candidates);
                 let rerun = unscreened_starts(&second);
                 if !rerun.is_empty() {
