@@ -540,8 +540,8 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let prior =
         DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
 
-    // The other states fitted without an object, the prior keeping them near `base`; held
-    // where a filter has found them.
+    // The other states fitted without an object, the prior keeping them near `base`; in a
+    // second search (`Around::Held`) they stay at `base`.
     if k_others > 0 && around == Around::Fitted {
         for _ in 0..3 {
             let mut a = DMatrix::<f64>::from_diagonal(&prior);
