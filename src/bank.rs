@@ -128,16 +128,24 @@ impl<const N: usize> Start<N> {
         fit: &refine::Fit<N>,
         origin: Origin,
     ) -> Self {
-        let sd = SVector::<f64, N>::from_fn(|i, _| {
-            let floor = if system.is_angle(i) { 5e-3 } else { 1e-3 };
-            (3.0 * fit.covariance[(i, i)].max(0.0).sqrt()).max(floor)
-        });
+        let sd = SVector::<f64, N>::from_fn(|i, _| start_sd(system, i, fit.covariance[(i, i)]));
         Self {
             x: fit.x0,
             sd,
             origin,
         }
     }
+}
+
+/// The σ a filter starts with from an estimate of variance `variance` of state `i`: three
+/// times its σ, at least 1 mm (or 5 mrad for an angle).
+pub fn start_sd<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    i: usize,
+    variance: f64,
+) -> f64 {
+    let floor = if system.is_angle(i) { 5e-3 } else { 1e-3 };
+    (3.0 * variance.max(0.0).sqrt()).max(floor)
 }
 
 /// A first estimate and its standard deviations.

@@ -618,9 +618,8 @@ fn held_at<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     let found = system.transport_back(&best.last, last_pose);
     let (mut held, mut held_sd) = (*base, *base_sd);
     for i in bank::other_states(system) {
-        let floor = if system.is_angle(i) { 5e-3 } else { 1e-3 };
         held[i] = found[i];
-        held_sd[i] = (3.0 * best.last_p[(i, i)].max(0.0).sqrt()).max(floor);
+        held_sd[i] = bank::start_sd(system, i, best.last_p[(i, i)]);
     }
     (held, held_sd)
 }
@@ -778,12 +777,8 @@ where
             // it, or a second search may find a better one: a lone hypothesis then streams its
             // rows into the sink as it goes.
             let final_is_bank = system.contrast_index().is_none() || run.memory.is_none();
-            let lone = if final_is_bank && !search_again {
-                running.first().filter(|_| running.len() == 1)
-            } else {
-                None
-            };
-            let mut outcomes = if let Some(only) = lone {
+            let streams = final_is_bank && !search_again;
+            let mut outcomes = if let ([only], true) = (running.as_slice(), streams) {
                 let mut done =
                     filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
                 let outcome = done.outcome(*only);
