@@ -778,13 +778,7 @@ where
             // rows into the sink as it goes.
             let final_is_bank = system.contrast_index().is_none() || run.memory.is_none();
             let streams = final_is_bank && !search_again;
-            let mut outcomes = if let ([only], true) = (running.as_slice(), streams) {
-                let mut done =
-                    filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
-                let outcome = done.outcome(*only);
-                streamed = Some(done);
-                vec![outcome]
-            } else {
+            let first_bank = || {
                 bank::run_bank(
                     system,
                     &template,
@@ -793,7 +787,26 @@ where
                     &running,
                     &frames,
                     keep_rows(running.len()),
-                )?
+                )
+            };
+            // The search around the scenario's walls does not depend on the first bank: it
+            // runs beside it, on the core that the bank leaves idle once it has pruned its
+            // filters to one (the same starts as when it ran after it).
+            let mut at_initial = Vec::new();
+            let mut outcomes = if let ([only], true) = (running.as_slice(), streams) {
+                let mut done =
+                    filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
+                let outcome = done.outcome(*only);
+                streamed = Some(done);
+                vec![outcome]
+            } else if search_again {
+                let (outcomes, held) = rayon::join(first_bank, || {
+                    search(&template.x, &initial_sd, &[], Around::Held)
+                });
+                at_initial = held.candidates;
+                outcomes?
+            } else {
+                first_bank()?
             };
             outcomes.extend(screened_outcomes(&first.candidates, path.first_time));
             if search_again {
@@ -805,7 +818,7 @@ where
                         held_at(system, best, &path.last, &template.x, &initial_sd);
                     second = search(&base, &base_sd, &[], Around::Held).candidates;
                 }
-                second.extend(search(&template.x, &initial_sd, &[], Around::Held).candidates);
+                second.extend(at_initial);
                 let rerun = unscreened_starts(&second);
                 if !rerun.is_empty() {
                     let kept = keep_rows(running.len() + rerun.len());

@@ -147,7 +147,7 @@ fn from_thirty_poor_first_estimates_in_a_corner_at_least_29_end_within_2_mm() {
 /// the best filter found them and where the scenario puts them, ends within 2 mm of the truth
 /// (measured 0.63, 0.24 and 0.04 mm), from a `regrid` start; every hypothesis of the first
 /// search that ran to the end stops more than 10 mm off (measured 12.2, 109.5 and 100.4 mm at
-/// the closest).
+/// the closest). A second run of one of them gives the same hypotheses and table, to the bit.
 #[test]
 fn where_the_walls_fit_without_an_object_goes_astray_the_second_search_finds_the_sphere() {
     let path = "scenarios/corner.toml";
@@ -170,6 +170,17 @@ fn where_the_walls_fit_without_an_object_goes_astray_the_second_search_finds_the
         let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
         let search = output.search.as_ref().unwrap();
         assert_eq!(search.filter_start, Origin::Regrid, "seed {seed}");
+        // The search around the scenario's walls runs beside the first bank, on the pool's
+        // threads: the run is the same to the bit every time.
+        if seed == 605.0 {
+            let again = run(&scenario, &experiment, RunOptions::default()).expect("run");
+            assert_eq!(again.search.as_ref(), Some(search), "seed {seed}");
+            assert_eq!(
+                again.filter().records,
+                output.filter().records,
+                "seed {seed}"
+            );
+        }
         let error = final_error(&output);
         assert!(error < 2e-3, "seed {seed}: {error} m (measured {measured})");
         let last = output.filter().records.last().unwrap();
