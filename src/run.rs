@@ -792,21 +792,19 @@ where
             // The search around the scenario's walls does not depend on the first bank: it
             // runs beside it, on the core that the bank leaves idle once it has pruned its
             // filters to one (the same starts as when it ran after it).
-            let mut at_initial = Vec::new();
-            let mut outcomes = if let ([only], true) = (running.as_slice(), streams) {
+            let (mut outcomes, at_initial) = if let ([only], true) = (running.as_slice(), streams) {
                 let mut done =
                     filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
                 let outcome = done.outcome(*only);
                 streamed = Some(done);
-                vec![outcome]
+                (vec![outcome], Vec::new())
             } else if search_again {
                 let (outcomes, held) = rayon::join(first_bank, || {
                     search(&template.x, &initial_sd, &[], Around::Held)
                 });
-                at_initial = held.candidates;
-                outcomes?
+                (outcomes?, held.candidates)
             } else {
-                first_bank()?
+                (first_bank()?, Vec::new())
             };
             outcomes.extend(screened_outcomes(&first.candidates, path.first_time));
             if search_again {
