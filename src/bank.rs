@@ -12,8 +12,9 @@
 //! over the record; a hypothesis that falls [`PRUNE_NATS`] behind the best, or that has
 //! converged onto a better one, is dropped. When no grid fit explains the record, the caller
 //! searches again with the other states (a corner's walls) held where a filter or the scenario
-//! puts them ([`Around::Held`]). Generic over any [`StaticWorld`]; it knows nothing about
-//! electrodes.
+//! puts them ([`Around::Held`]); when a fit of either of those searches explains the record,
+//! their fits are screened together, each against the best of both ([`screen_together`]).
+//! Generic over any [`StaticWorld`]; it knows nothing about electrodes.
 
 use crate::error::Error;
 use crate::experiment::{Experiment, Row, Rows, pass_with_next};
@@ -271,6 +272,10 @@ pub struct Candidate<const N: usize> {
     pub start: Start<N>,
     /// `None` when its filter runs; why not otherwise.
     pub screened: Option<Screened>,
+    /// For a grid start, its static-world fit's cost as a whole-record log-likelihood deficit
+    /// from a perfect fit, ½ Σ|r|² scaled from the fit's rows to the record's measured rows
+    /// (nats; `None` when the fit failed); `None` for a given start.
+    pub fit_nats: Option<f64>,
 }
 
 /// The bank's verdict: its outcomes best first, and whether the record tells the best apart.
@@ -803,6 +808,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .map(|&start| Candidate {
             start,
             screened: explained,
+            fit_nats: None,
         })
         .collect();
     candidates.extend(screen(fitted, count, source.counts().measured_rows));
@@ -911,9 +917,36 @@ fn screen<const N: usize>(
             Candidate {
                 start: f.start,
                 screened,
+                fit_nats: f
+                    .fit
+                    .map(|(c, rows)| 0.5 * c * measured.max(rows) as f64 / rows as f64),
             }
         })
         .collect()
+}
+
+/// The [`screen`] over the grid starts of several searches at once (a second search's two,
+/// around different walls): each is judged against the best fit of them all rather than its own
+/// search's best, so that a search whose fits all lie [`SCREEN_NATS`] behind another's runs no
+/// filter, and a failed fit is left out when any search's fit succeeded. Given starts are left
+/// as they are.
+pub fn screen_together<const N: usize>(candidates: &mut [Candidate<N>]) {
+    let gridded = |c: &Candidate<N>| matches!(c.start.origin, Origin::Grid | Origin::Regrid);
+    let best = candidates
+        .iter()
+        .filter(|c| gridded(c))
+        .filter_map(|c| c.fit_nats)
+        .min_by(f64::total_cmp);
+    for c in candidates.iter_mut().filter(|c| gridded(c)) {
+        c.screened = match (c.fit_nats, best) {
+            (Some(nats), Some(best)) => {
+                let deficit = nats - best;
+                (deficit > SCREEN_NATS).then_some(Screened::Behind(deficit))
+            }
+            (None, Some(_)) => Some(Screened::NoFit),
+            (_, None) => None,
+        };
+    }
 }
 
 /// The given starts, each to be run (the grid could not be made).
@@ -923,6 +956,7 @@ fn unscreened<const N: usize>(given: &[Start<N>]) -> Vec<Candidate<N>> {
         .map(|&start| Candidate {
             start,
             screened: None,
+            fit_nats: None,
         })
         .collect()
 }

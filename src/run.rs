@@ -797,26 +797,39 @@ where
                     filter_pass(system, &template, only, &q, source, keep, &frames, sink)?;
                 let outcome = done.outcome(*only);
                 streamed = Some(done);
-                (vec![outcome], Vec::new())
+                (vec![outcome], None)
             } else if search_again {
                 let (outcomes, held) = rayon::join(first_bank, || {
                     search(&template.x, &initial_sd, &[], Around::Held)
                 });
-                (outcomes?, held.candidates)
+                (outcomes?, Some(held))
             } else {
-                (first_bank()?, Vec::new())
+                (first_bank()?, None)
             };
             outcomes.extend(screened_outcomes(&first.candidates, path.first_time));
             if search_again {
                 // Around the best filter's walls (when a filter ran to the end), and around the
                 // scenario's own (which the fit without an object may have left far behind).
-                let mut second = Vec::new();
-                if let Some(best) = bank::leader(&outcomes).filter(|b| b.complete()) {
-                    let (base, base_sd) =
-                        held_at(system, best, &path.last, &template.x, &initial_sd);
-                    second = search(&base, &base_sd, &[], Around::Held).candidates;
+                let at_best = bank::leader(&outcomes)
+                    .filter(|b| b.complete())
+                    .map(|best| {
+                        let (base, base_sd) =
+                            held_at(system, best, &path.last, &template.x, &initial_sd);
+                        search(&base, &base_sd, &[], Around::Held)
+                    });
+                let searches: Vec<bank::Starts<N>> =
+                    at_best.into_iter().chain(at_initial).collect();
+                let explained = searches.iter().any(|s| s.explained);
+                let mut second: Vec<Candidate<N>> =
+                    searches.into_iter().flat_map(|s| s.candidates).collect();
+                // When a fit of either search explains the record to its noise, the two
+                // searches' fits are screened together, each against the best of both: a fit
+                // that far behind one that explains the record is not a world its filter
+                // would make the winner. (Without such a fit, each search keeps its own
+                // screen: a fit's cost then ranks filters less surely across walls.)
+                if explained {
+                    bank::screen_together(&mut second);
                 }
-                second.extend(at_initial);
                 let rerun = unscreened_starts(&second);
                 if !rerun.is_empty() {
                     let kept = keep_rows(running.len() + rerun.len());

@@ -7,7 +7,7 @@ mod common;
 
 use assert_cmd::Command;
 use common::repo;
-use elocate::bank::Origin;
+use elocate::bank::{self, Origin, Screened};
 use elocate::experiment::Experiment;
 use elocate::run::{RunOptions, RunOutput, position_error, run};
 use elocate::scenario::Scenario;
@@ -183,6 +183,29 @@ fn where_the_walls_fit_without_an_object_goes_astray_the_second_search_finds_the
         }
         let error = final_error(&output);
         assert!(error < 2e-3, "seed {seed}: {error} m (measured {measured})");
+        // On the seed-225 record the search around the best filter's walls explains the record
+        // to its noise, so the two second searches' fits are screened together: one regrid
+        // filter runs, where each search screened by its own best ran nine (the eight fits
+        // around the scenario's walls all fail, and failed with no success beside them). The
+        // winner and its table are those of the nine: 0.632056 mm before and after (a figure
+        // this code made, which detects a change only).
+        if seed == 225.0 {
+            let regrid: Vec<_> = search
+                .hypotheses
+                .iter()
+                .filter(|h| h.origin == Origin::Regrid)
+                .collect();
+            let ran = regrid.iter().filter(|h| h.screened.is_none()).count();
+            assert_eq!((regrid.len(), ran), (13, 1), "seed {seed}");
+            for h in regrid.iter().filter_map(|h| h.screened) {
+                match h {
+                    Screened::Behind(deficit) => assert!(deficit > bank::SCREEN_NATS),
+                    Screened::NoFit => {}
+                    other => panic!("seed {seed}: {other:?}"),
+                }
+            }
+            assert!((error - 0.632056e-3).abs() < 1e-9, "seed {seed}: {error} m");
+        }
         let last = output.filter().records.last().unwrap();
         let n = output.states();
         let first_search = search
@@ -357,7 +380,7 @@ fn the_bank_reports_its_hypotheses_and_the_sweep_table_its_verdict() {
 /// start run by the bank's own filters, to the bit.
 #[test]
 fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
-    use elocate::bank::{self, Origin, Screened, Start};
+    use elocate::bank::Start;
     use elocate::scene::CornerSystem;
     use elocate::world::PathSummary;
     use nalgebra::SVector;
@@ -497,6 +520,57 @@ fn the_screen_drops_only_filters_the_unscreened_bank_drops_too() {
 
 /// The goodness-of-fit rule that lets the bank leave the given starts out, against its closed
 /// form: χ² ≤ ν + 4 √(2ν) with ν = cells − states.
+/// Two searches' grid starts screened together, against the closed form: each fit's deficit is
+/// its cost less the best cost of both searches (nats), a start more than `SCREEN_NATS` behind
+/// is left out, a failed fit is left out once any fit succeeded, and a given start is kept.
+#[test]
+fn screening_two_searches_together_judges_each_fit_against_the_best_of_both() {
+    use elocate::bank::{Candidate, Start, screen_together};
+    use nalgebra::SVector;
+    let start = |origin| Start::<6> {
+        x: SVector::zeros(),
+        sd: SVector::repeat(1.0),
+        origin,
+    };
+    let candidate = |origin, fit_nats, screened| Candidate {
+        start: start(origin),
+        screened,
+        fit_nats,
+    };
+    // The first search's best fit (12,000 nats) ran against its own best; the second search's
+    // best (10,500) is 1,500 behind the other's best (9,000), and its failed fit ran because
+    // none of its own succeeded.
+    let mut candidates = vec![
+        candidate(Origin::Regrid, Some(9_000.0), None),
+        candidate(Origin::Regrid, Some(9_999.0), None),
+        candidate(
+            Origin::Regrid,
+            Some(10_000.5),
+            Some(Screened::Behind(1000.5)),
+        ),
+        candidate(Origin::Regrid, Some(10_500.0), None),
+        candidate(Origin::Regrid, None, None),
+        candidate(Origin::Initial, None, None),
+    ];
+    screen_together(&mut candidates);
+    let verdicts: Vec<Option<Screened>> = candidates.iter().map(|c| c.screened).collect();
+    assert_eq!(
+        verdicts,
+        [
+            None,
+            None,
+            Some(Screened::Behind(1000.5)),
+            Some(Screened::Behind(1500.0)),
+            Some(Screened::NoFit),
+            None,
+        ]
+    );
+    // Without a successful fit nothing is screened: every grid start runs.
+    let mut failed = vec![candidate(Origin::Grid, None, Some(Screened::NoFit))];
+    screen_together(&mut failed);
+    assert_eq!(failed[0].screened, None);
+}
+
 #[test]
 fn explains_is_chi_squared_within_four_standard_deviations() {
     use elocate::bank::explains;
