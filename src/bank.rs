@@ -64,6 +64,10 @@ const CELL_ROWS: usize = 120;
 pub const SCREEN_NATS: f64 = PRUNE_NATS;
 /// Grid fits whose object centres lie within this distance (m) are one hypothesis.
 pub const DISTINCT_FITS: f64 = 1e-2;
+/// The Cauchy scale of [`Around::FittedRobustly`]: c² is this many times the median of the
+/// rows' |r_k|² (c twice the median residual's norm), so that rows near the median weigh about
+/// 0.8 and a row an object perturbs ten times more than the median weighs about 0.04.
+pub const ROBUST_SCALE: f64 = 4.0;
 /// Most rows (evenly thinned) over which the best grid fit is checked against the noise.
 pub const GOODNESS_ROWS: usize = 4096;
 /// How far (in standard deviations √(2ν)) a χ² may lie above its ν = cells − N degrees of
@@ -492,7 +496,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let others = other_states(system);
     let k_others = others.len();
     let origin = match around {
-        Around::Fitted => Origin::Grid,
+        Around::Fitted | Around::FittedRobustly => Origin::Grid,
         Around::Held => Origin::Regrid,
     };
     // Without a grid (no cell can be scored), the given starts run as they are.
@@ -555,7 +559,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
 
     // The other states fitted without an object, the prior keeping them near `base`; in a
     // second search (`Around::Held`) they stay at `base`.
-    if k_others > 0 && around == Around::Fitted {
+    if k_others > 0 && around != Around::Held {
         for _ in 0..3 {
             let mut a = DMatrix::<f64>::from_diagonal(&prior);
             let mut g = DVector::<f64>::from_iterator(
@@ -571,10 +575,32 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                     residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)
                 })
                 .collect();
+            // Robustly: each row weighted by the Cauchy weight 1 / (1 + |r_k|²/c²), with
+            // c² = ROBUST_SCALE × the median |r_k|² of this step, so that the rows an object
+            // perturbs far beyond the rest weigh little (iteratively reweighted least squares).
+            let c2 = (around == Around::FittedRobustly).then(|| {
+                let mut squares: Vec<f64> = terms
+                    .iter()
+                    .flatten()
+                    .map(|(r, _)| r.norm_squared())
+                    .collect();
+                squares.sort_by(f64::total_cmp);
+                let median = squares.get(squares.len() / 2).copied().unwrap_or(1.0);
+                ROBUST_SCALE * median.max(f64::MIN_POSITIVE)
+            });
             for (r, j) in terms.into_iter().flatten() {
                 let r = DVector::from_column_slice(r.as_slice());
-                a += j.transpose() * &j;
-                g += j.transpose() * r;
+                match c2 {
+                    Some(c2) => {
+                        let w = 1.0 / (1.0 + r.norm_squared() / c2);
+                        a += j.transpose() * &j * w;
+                        g += j.transpose() * r * w;
+                    }
+                    None => {
+                        a += j.transpose() * &j;
+                        g += j.transpose() * r;
+                    }
+                }
             }
             let Some(delta) = a.cholesky().map(|c| c.solve(&g)) else {
                 break;
@@ -839,6 +865,11 @@ pub enum Around {
     /// object pulls such a fit far off (measured on simulated corners: wall y 1.8–7.6 cm from the
     /// probe where it lay at 12–21 cm), and every cell is then scored around the wrong walls.
     Fitted,
+    /// Fitted as [`Around::Fitted`], but robustly: each of the three Gauss–Newton steps weighs a
+    /// row by the Cauchy weight 1 / (1 + |r_k|²/c²), c² = [`ROBUST_SCALE`] times the median
+    /// |r_k|² of that step, so that the rows an object perturbs far more than the rest pull the
+    /// walls little. The first search's second try, when its least-squares fit explains nothing.
+    FittedRobustly,
     /// Held at `base` (a second search: where the first search's best filter found them, or
     /// where the scenario's `initial` puts them), with no fit without the object, which would
     /// pull them off again. Each cell still corrects them to first order within `base_sd`.

@@ -754,7 +754,22 @@ where
                         around,
                     )
                 };
-            let first = search(&template.x, &initial_sd, &given_starts, Around::Fitted);
+            let mut first = search(&template.x, &initial_sd, &given_starts, Around::Fitted);
+            // When no fit of the first search explains the record and the scene has states
+            // besides the object's, the object may have pulled the fit of those states (a
+            // corner's walls) off: the search is made again around a robust fit of them, and
+            // kept when one of its fits explains the record.
+            if first.gridded && !first.explained && !bank::other_states(system).is_empty() {
+                let robust = search(
+                    &template.x,
+                    &initial_sd,
+                    &given_starts,
+                    Around::FittedRobustly,
+                );
+                if robust.explained {
+                    first = robust;
+                }
+            }
             let running = unscreened_starts(&first.candidates);
             if running.is_empty() {
                 return Err(InputError::at(

@@ -141,38 +141,137 @@ fn from_thirty_poor_first_estimates_in_a_corner_at_least_29_end_within_2_mm() {
     assert!(single <= 3, "the single filter: {single} of 30");
 }
 
+/// A simulated corner: the bundled scenario with the sphere and walls of its `truth.initial`
+/// and the noise's seed overridden.
+fn corner_record(truth: [f64; 6], seed: f64) -> (Scenario, Experiment) {
+    let [theta, d, a, dy, dx, theta_c] = truth;
+    let overrides = [
+        set("truth.initial.theta", theta),
+        set("truth.initial.d", d),
+        set("truth.initial.a", a),
+        set("truth.initial.dy", dy),
+        set("truth.initial.dx", dx),
+        set("truth.initial.theta_c", theta_c),
+        set("simulate.seed", seed),
+    ];
+    let scenario = load("scenarios/corner.toml", &overrides);
+    let experiment = elocate::simulate::simulate(&scenario, None).expect("simulate");
+    (scenario, experiment)
+}
+
+/// The first search of a corner record, around its walls fitted without an object by least
+/// squares or robustly: its starts, and whether its best fit explains the record.
+fn first_search(
+    scenario: &Scenario,
+    experiment: &Experiment,
+    around: bank::Around,
+) -> bank::Starts<6> {
+    use elocate::scene::CornerSystem;
+    use elocate::world::PathSummary;
+    use nalgebra::SVector;
+    let system = CornerSystem::new(scenario.measurement_model::<3>().unwrap());
+    let settings = &scenario.filter;
+    let template = settings.ukf::<6, 3>();
+    let inv_sd = SVector::<f64, 3>::from_fn(|i, _| 1.0 / settings.measurement_sd[i]);
+    let base_sd = SVector::<f64, 6>::from_column_slice(&settings.initial_sd);
+    let given = bank::Start {
+        x: template.x,
+        sd: base_sd,
+        origin: Origin::Initial,
+    };
+    let mirror = bank::Start {
+        x: bank::mirror(&given.x, 3),
+        origin: Origin::Mirror,
+        ..given
+    };
+    let rows = experiment.t.len();
+    bank::starts(
+        &system,
+        experiment,
+        &PathSummary::of(experiment).unwrap(),
+        &inv_sd,
+        &template.x,
+        &base_sd,
+        &elocate::run::spread(scenario),
+        &[given, mirror],
+        8,
+        bank::grid_evaluations(rows, 6),
+        around,
+    )
+}
+
 /// Three simulated corners (the bundled scenario's probe, path and first estimates; each sphere
-/// at least 2 cm inside both walls) where the first search's fit of the walls without an object
-/// goes far off and no grid fit explains the record. The second search, holding the walls where
-/// the best filter found them and where the scenario puts them, ends within 2 mm of the truth
-/// (measured 0.63, 0.24 and 0.04 mm), from a `regrid` start; every hypothesis of the first
-/// search that ran to the end stops more than 10 mm off (measured 12.2, 109.5 and 100.4 mm at
-/// the closest). A second run of one of them gives the same hypotheses and table, to the bit.
+/// at least 2 cm inside both walls) where the first search's least-squares fit of the walls
+/// without an object goes far off, and no grid fit around it explains the record. The robust
+/// fit of the walls (Cauchy weights) lets the grid find the sphere: its best fit explains the
+/// record, the run needs no second search, and it ends within 2 mm of the truth (measured 0.63,
+/// 0.21 and 0.04 mm) from a `grid` start. The best grid start that runs puts the sphere within
+/// 1 cm of the truth around the robust fit (measured 4.7, 0.04 and 0.03 mm), and more than 4 cm
+/// off around the least-squares fit (measured 357, 262 and 53 mm), though its own fit brings
+/// the walls back (measured 0.9 mm off on the first record): the cells were scored around the
+/// wrong walls.
 #[test]
-fn where_the_walls_fit_without_an_object_goes_astray_the_second_search_finds_the_sphere() {
-    let path = "scenarios/corner.toml";
-    for (theta, d, a, dy, dx, theta_c, seed, measured) in [
-        (-0.565, 0.235, 0.024, 0.170, 0.443, -0.054, 225.0, 0.63e-3),
-        (-0.243, 0.225, 0.026, 0.133, 0.476, 0.070, 605.0, 0.24e-3),
-        (-0.524, 0.337, 0.035, 0.129, 0.500, -0.018, 155.0, 0.04e-3),
+fn where_the_walls_fit_without_an_object_goes_astray_the_robust_fit_finds_the_sphere() {
+    for (truth, seed, measured) in [
+        ([-0.565, 0.235, 0.024, 0.170, 0.443, -0.054], 225.0, 0.63e-3),
+        ([-0.243, 0.225, 0.026, 0.133, 0.476, 0.070], 605.0, 0.21e-3),
+        ([-0.524, 0.337, 0.035, 0.129, 0.500, -0.018], 155.0, 0.04e-3),
     ] {
-        let overrides = [
-            set("truth.initial.theta", theta),
-            set("truth.initial.d", d),
-            set("truth.initial.a", a),
-            set("truth.initial.dy", dy),
-            set("truth.initial.dx", dx),
-            set("truth.initial.theta_c", theta_c),
-            set("simulate.seed", seed),
-        ];
-        let scenario = load(path, &overrides);
-        let experiment = elocate::simulate::simulate(&scenario, None).expect("simulate");
+        let (scenario, experiment) = corner_record(truth, seed);
+        // The best grid start that runs, and its object centre's distance from the truth's.
+        let [theta, d, a, dy, dx, theta_c] = truth;
+        let truth_state = [dx, dy, theta_c, d, theta, a];
+        let start_off = |starts: &bank::Starts<6>| {
+            let best = starts
+                .candidates
+                .iter()
+                .find(|c| c.start.origin == Origin::Grid && c.screened.is_none())
+                .expect("a grid start runs");
+            position_error(
+                &elocate::scene::CORNER,
+                best.start.x.as_slice(),
+                &truth_state,
+            )
+        };
+        let least_squares = first_search(&scenario, &experiment, bank::Around::Fitted);
+        let robust = first_search(&scenario, &experiment, bank::Around::FittedRobustly);
+        assert!(!least_squares.explained && robust.explained, "seed {seed}");
+        let (ls_off, robust_off) = (start_off(&least_squares), start_off(&robust));
+        assert!(
+            ls_off > 4e-2 && robust_off < 1e-2,
+            "seed {seed}: the best grid starts {ls_off} m (least squares) and {robust_off} m \
+             (robust) off"
+        );
+        let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
+        let search = output.search.as_ref().unwrap();
+        assert_eq!(search.filter_start, Origin::Grid, "seed {seed}");
+        assert!(
+            search.hypotheses.iter().all(|h| h.origin != Origin::Regrid),
+            "seed {seed}: a second search ran"
+        );
+        let error = final_error(&output);
+        assert!(error < 2e-3, "seed {seed}: {error} m (measured {measured})");
+    }
+}
+
+/// Two simulated corners where neither fit of the walls without an object, least squares or
+/// robust, lets a grid fit explain the record. The second search, holding the walls where the
+/// best filter found them and where the scenario puts them, ends within 2 mm of the truth
+/// (measured 0.36 and 1.35 mm), from a `regrid` start. A second run of one of them gives the
+/// same hypotheses and table, to the bit.
+#[test]
+fn where_no_fit_of_the_walls_explains_the_record_the_second_search_finds_the_sphere() {
+    for (truth, seed, measured) in [
+        ([-0.117, 0.245, 0.018, 0.206, 0.501, 0.013], 139.0, 0.36e-3),
+        ([-0.168, 0.282, 0.026, 0.220, 0.465, -0.017], 538.0, 1.35e-3),
+    ] {
+        let (scenario, experiment) = corner_record(truth, seed);
         let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
         let search = output.search.as_ref().unwrap();
         assert_eq!(search.filter_start, Origin::Regrid, "seed {seed}");
         // The search around the scenario's walls runs beside the first bank, on the pool's
         // threads: the run is the same to the bit every time.
-        if seed == 605.0 {
+        if seed == 139.0 {
             let again = run(&scenario, &experiment, RunOptions::default()).expect("run");
             assert_eq!(again.search.as_ref(), Some(search), "seed {seed}");
             assert_eq!(
@@ -183,43 +282,36 @@ fn where_the_walls_fit_without_an_object_goes_astray_the_second_search_finds_the
         }
         let error = final_error(&output);
         assert!(error < 2e-3, "seed {seed}: {error} m (measured {measured})");
-        // On the seed-225 record the search around the best filter's walls explains the record
-        // to its noise, so the two second searches' fits are screened together: one regrid
-        // filter runs, where each search screened by its own best ran nine (the eight fits
-        // around the scenario's walls all fail, and failed with no success beside them). The
-        // winner and its table are those of the nine: 0.632056 mm before and after (a figure
-        // this code made, which detects a change only).
-        if seed == 225.0 {
-            let regrid: Vec<_> = search
-                .hypotheses
-                .iter()
-                .filter(|h| h.origin == Origin::Regrid)
-                .collect();
-            let ran = regrid.iter().filter(|h| h.screened.is_none()).count();
-            assert_eq!((regrid.len(), ran), (13, 1), "seed {seed}");
-            for h in regrid.iter().filter_map(|h| h.screened) {
-                match h {
-                    Screened::Behind(deficit) => assert!(deficit > bank::SCREEN_NATS),
-                    Screened::NoFit => {}
-                    other => panic!("seed {seed}: {other:?}"),
-                }
-            }
-            assert!((error - 0.632056e-3).abs() < 1e-9, "seed {seed}: {error} m");
-        }
-        let last = output.filter().records.last().unwrap();
-        let n = output.states();
-        let first_search = search
-            .hypotheses
-            .iter()
-            .filter(|h| h.origin != Origin::Regrid && h.pruned_at.is_none() && h.failure.is_none())
-            .filter(|h| h.screened.is_none())
-            .map(|h| position_error(output.scene, &h.final_state, &last.truth.unwrap()[..n]));
-        let closest = first_search.fold(f64::INFINITY, f64::min);
-        assert!(
-            closest > 1e-2,
-            "seed {seed}: the first search ends {closest} m off"
-        );
     }
+}
+
+/// On a simulated corner that searches twice and whose search around the best filter's walls
+/// explains the record to its noise, the two second searches' fits are screened together: of
+/// the 14 `regrid` starts 4 run; every other one lies more than `SCREEN_NATS` behind the best fit
+/// of both or failed its fit (the 9 fits around the scenario's walls, which ran when each search
+/// was screened by its own best alone). The winner is the same filter either way: this record is
+/// one of those the bank gets wrong (13.2 mm off, measured with and without the shared screen).
+#[test]
+fn a_second_search_that_explains_the_record_screens_both_places_together() {
+    let (scenario, experiment) = corner_record([0.481, 0.339, 0.022, 0.213, 0.511, -0.015], 906.0);
+    let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
+    let search = output.search.as_ref().unwrap();
+    let regrid: Vec<_> = search
+        .hypotheses
+        .iter()
+        .filter(|h| h.origin == Origin::Regrid)
+        .collect();
+    let ran = regrid.iter().filter(|h| h.screened.is_none()).count();
+    assert_eq!((regrid.len(), ran), (14, 4));
+    for h in regrid.iter().filter_map(|h| h.screened) {
+        match h {
+            Screened::Behind(deficit) => assert!(deficit > bank::SCREEN_NATS),
+            Screened::NoFit => {}
+            other => panic!("{other:?}"),
+        }
+    }
+    let error = final_error(&output);
+    assert!((error - 13.218e-3).abs() < 1e-5, "{error} m");
 }
 
 #[test]
