@@ -472,7 +472,8 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// the record to its noise: its χ² over up to [`GOODNESS_ROWS`] rows (evenly thinned) within
 /// [`GOODNESS_SIGMAS`] standard deviations of its degrees of freedom ([`explains`]), after a
 /// polish of a few LM iterations over up to 512 of those rows when it lies within 50 of them.
-/// All the starts run when no grid can be made.
+/// All the starts run when no grid can be made. It is [`Grid::new`] then [`starts_on`]; searches
+/// around the same `base` can share one grid.
 #[allow(clippy::too_many_arguments)]
 pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
@@ -487,6 +488,132 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     evaluations: usize,
     around: Around,
 ) -> Starts<N> {
+    match Grid::new(system, source, path, inv_sd, base, spread, evaluations) {
+        Some(grid) => starts_on(
+            system, &grid, inv_sd, base, base_sd, spread, given, size, around,
+        ),
+        None => Starts::ungridded(given),
+    }
+}
+
+/// The state `base` with its object out of sight (1 km ahead, the smallest radius, an
+/// insulating reference contrast when the contrast is estimated): the world without an object.
+fn without_object<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+    system: &S,
+    base: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    let mut far = with_object(
+        base,
+        system.object_offset(),
+        &Vector2::new(1e3, 0.0),
+        MIN_RADIUS,
+    );
+    if let Some(c) = system.contrast_index() {
+        far[c] = -0.5;
+    }
+    far
+}
+
+/// A grid search's cells and the rows it scores. They depend on the record, the probe and the
+/// other states' first estimate (through the reach), not on how a search then fits those
+/// states, so the first search's least-squares and robust tries share them.
+pub struct Grid<const M: usize> {
+    /// The cells' spacing h (m).
+    h: f64,
+    /// The cells' centres, in the first row's sensor frame.
+    cells: Vec<Vector2<f64>>,
+    /// The scored rows as an experiment of their own, and the sensor's pose at each.
+    experiment: Experiment,
+    poses: Vec<Pose>,
+    /// The goodness-of-fit rows (up to [`GOODNESS_ROWS`]), and the sensor's pose at each.
+    goodness_rows: Experiment,
+    goodness_poses: Vec<Pose>,
+    /// The scored rows with a measurement: index, currents and 1/σ (zero for a missing cell).
+    rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)>,
+    /// The record's rows with any current.
+    measured_rows: usize,
+}
+
+impl<const M: usize> Grid<M> {
+    /// The cells and rows of a grid around `base`'s other states (see [`starts`]); `None` when
+    /// no cell can be scored.
+    pub fn new<const N: usize, S: StaticWorld<N, M> + Sync>(
+        system: &S,
+        source: &dyn Rows,
+        path: &PathSummary,
+        inv_sd: &SVector<f64, M>,
+        base: &SVector<f64, N>,
+        spread: &Spread,
+        evaluations: usize,
+    ) -> Option<Self> {
+        let far = without_object(system, base);
+        let free = system.observe(&far)?;
+        let reach = reach(system, &far, spread, inv_sd, &free);
+
+        // The cells: a square grid around the path, kept within reach of it.
+        let lo = path.lo - Vector2::repeat(reach);
+        let hi = path.hi + Vector2::repeat(reach);
+        let near_path = |c: &Vector2<f64>| path.points.iter().any(|p| (c - p).norm() <= reach);
+        let mut h = reach / 8.0;
+        while ((hi.x - lo.x) / h).ceil() * ((hi.y - lo.y) / h).ceil() > 4000.0 {
+            h *= 1.25;
+        }
+        let (nx, ny) = (
+            ((hi.x - lo.x) / h).ceil() as usize,
+            ((hi.y - lo.y) / h).ceil() as usize,
+        );
+        let cells: Vec<Vector2<f64>> = (0..nx)
+            .flat_map(|i| (0..ny).map(move |j| (i, j)))
+            .map(|(i, j)| lo + Vector2::new((i as f64 + 0.5) * h, (j as f64 + 0.5) * h))
+            .filter(|c| near_path(c))
+            .collect();
+        if cells.is_empty() {
+            return None;
+        }
+
+        // The rows scored, with their measurements and 1/σ (zero for a missing cell), gathered
+        // with their poses into an experiment of their own (k indexes it).
+        // The goodness-of-fit rows (see below) are gathered in the same pass.
+        let [(experiment, poses), (goodness_rows, goodness_poses)] = scored_rows(
+            source,
+            [(evaluations / cells.len()).clamp(32, 4096), GOODNESS_ROWS],
+        )
+        .ok()?;
+        let rows = (0..experiment.rows())
+            .filter_map(|k| {
+                experiment.present::<M>(k).map(|(z, mask)| {
+                    let weights =
+                        SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
+                    (k, z, weights)
+                })
+            })
+            .collect();
+        Some(Self {
+            h,
+            cells,
+            experiment,
+            poses,
+            goodness_rows,
+            goodness_poses,
+            rows,
+            measured_rows: source.counts().measured_rows,
+        })
+    }
+}
+
+/// [`starts`] on a grid already made around `base`'s other states ([`Grid::new`]).
+#[allow(clippy::too_many_arguments)]
+pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+    system: &S,
+    grid: &Grid<M>,
+    inv_sd: &SVector<f64, M>,
+    base: &SVector<f64, N>,
+    base_sd: &SVector<f64, N>,
+    spread: &Spread,
+    given: &[Start<N>],
+    size: usize,
+    around: Around,
+) -> Starts<N> {
     let count = size.saturating_sub(given.len());
     let o = system.object_offset();
     // With the contrast estimated, cells are scored with an insulating reference (χ = −½); a
@@ -499,61 +626,18 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         Around::Fitted | Around::FittedRobustly => Origin::Grid,
         Around::Held => Origin::Regrid,
     };
-    // Without a grid (no cell can be scored), the given starts run as they are.
-    let unsearched = |given: &[Start<N>]| Starts {
-        candidates: unscreened(given),
-        gridded: false,
-        explained: false,
-    };
-    let mut far = with_object(base, o, &Vector2::new(1e3, 0.0), MIN_RADIUS);
-    if let Some(c) = contrast {
-        far[c] = -0.5;
-    }
-    let Some(free) = system.observe(&far) else {
-        return unsearched(given);
-    };
-    let reach = reach(system, &far, spread, inv_sd, &free);
-
-    // The cells: a square grid around the path, kept within reach of it.
-    let lo = path.lo - Vector2::repeat(reach);
-    let hi = path.hi + Vector2::repeat(reach);
-    let near_path = |c: &Vector2<f64>| path.points.iter().any(|p| (c - p).norm() <= reach);
-    let mut h = reach / 8.0;
-    while ((hi.x - lo.x) / h).ceil() * ((hi.y - lo.y) / h).ceil() > 4000.0 {
-        h *= 1.25;
-    }
-    let (nx, ny) = (
-        ((hi.x - lo.x) / h).ceil() as usize,
-        ((hi.y - lo.y) / h).ceil() as usize,
-    );
-    let cells: Vec<Vector2<f64>> = (0..nx)
-        .flat_map(|i| (0..ny).map(move |j| (i, j)))
-        .map(|(i, j)| lo + Vector2::new((i as f64 + 0.5) * h, (j as f64 + 0.5) * h))
-        .filter(|c| near_path(c))
-        .collect();
-    if cells.is_empty() {
-        return unsearched(given);
-    }
-
-    // The rows scored, with their measurements and 1/σ (zero for a missing cell), gathered
-    // with their poses into an experiment of their own (k indexes it).
-    // The goodness-of-fit rows (see below) are gathered in the same pass.
-    let Ok([(experiment, poses), (goodness_rows, goodness_poses)]) = scored_rows(
-        source,
-        [(evaluations / cells.len()).clamp(32, 4096), GOODNESS_ROWS],
-    ) else {
-        return unsearched(given);
-    };
-    let rows: Vec<(usize, SVector<f64, M>, SVector<f64, M>)> = (0..experiment.rows())
-        .filter_map(|k| {
-            experiment.present::<M>(k).map(|(z, mask)| {
-                let weights =
-                    SVector::<f64, M>::from_fn(|j, _| if mask[j] { inv_sd[j] } else { 0.0 });
-                (k, z, weights)
-            })
-        })
-        .collect();
-    let (experiment, poses) = (&experiment, poses.as_slice());
+    let mut far = without_object(system, base);
+    let Grid {
+        h,
+        ref cells,
+        experiment: ref scored,
+        poses: ref scored_poses,
+        ref goodness_rows,
+        ref goodness_poses,
+        ref rows,
+        measured_rows,
+    } = *grid;
+    let (experiment, poses) = (scored, scored_poses.as_slice());
     let prior =
         DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
 
@@ -795,7 +879,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .filter_map(|f| f.fit.map(|(cost, _)| (cost, f.start.x)))
         .min_by(|a, b| a.0.total_cmp(&b.0));
     let explained = best.and_then(|(_, x0)| {
-        let (experiment, poses) = (&goodness_rows, &goodness_poses);
+        let (experiment, poses) = (goodness_rows, goodness_poses);
         let record = Record {
             poses,
             experiment,
@@ -837,7 +921,7 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             fit_nats: None,
         })
         .collect();
-    candidates.extend(screen(fitted, count, source.counts().measured_rows));
+    candidates.extend(screen(fitted, count, measured_rows));
     Starts {
         candidates,
         gridded: true,
@@ -856,6 +940,17 @@ pub struct Starts<const N: usize> {
     /// Whether the best grid fit explains the record to its noise (see [`explains`]); false
     /// without a grid.
     pub explained: bool,
+}
+
+impl<const N: usize> Starts<N> {
+    /// Without a grid (no cell can be scored): the given starts, each to run as it is.
+    pub fn ungridded(given: &[Start<N>]) -> Self {
+        Self {
+            candidates: unscreened(given),
+            gridded: false,
+            explained: false,
+        }
+    }
 }
 
 /// Where the grid search takes the states other than the object's (a corner's walls).

@@ -754,22 +754,41 @@ where
                         around,
                     )
                 };
-            let mut first = search(&template.x, &initial_sd, &given_starts, Around::Fitted);
-            // When no fit of the first search explains the record and the scene has states
-            // besides the object's, the object may have pulled the fit of those states (a
-            // corner's walls) off: the search is made again around a robust fit of them, and
-            // kept when one of its fits explains the record.
-            if first.gridded && !first.explained && !bank::other_states(system).is_empty() {
-                let robust = search(
+            // The first search, around the walls fitted by least squares and, when no fit of it
+            // explains the record and the scene has states besides the object's, around a
+            // robust fit of them (the object may have pulled the least-squares fit off), kept
+            // when one of its fits explains the record. The two share their cells and rows.
+            let grid = bank::Grid::new(
+                system,
+                source,
+                &path,
+                &inv_sd,
+                &template.x,
+                &spread(scenario),
+                bank::grid_evaluations(rows, N),
+            );
+            let first_search = |around| match &grid {
+                Some(grid) => bank::starts_on(
+                    system,
+                    grid,
+                    &inv_sd,
                     &template.x,
                     &initial_sd,
+                    &spread(scenario),
                     &given_starts,
-                    Around::FittedRobustly,
-                );
+                    size,
+                    around,
+                ),
+                None => bank::Starts::ungridded(&given_starts),
+            };
+            let mut first = first_search(Around::Fitted);
+            if first.gridded && !first.explained && !bank::other_states(system).is_empty() {
+                let robust = first_search(Around::FittedRobustly);
                 if robust.explained {
                     first = robust;
                 }
             }
+            drop(grid);
             let running = unscreened_starts(&first.candidates);
             if running.is_empty() {
                 return Err(InputError::at(
