@@ -672,19 +672,12 @@ pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 let median = squares.get(squares.len() / 2).copied().unwrap_or(1.0);
                 ROBUST_SCALE * median.max(f64::MIN_POSITIVE)
             });
+            // (A least-squares row weighs exactly 1: its terms are the unweighted ones, to the bit.)
             for (r, j) in terms.into_iter().flatten() {
                 let r = DVector::from_column_slice(r.as_slice());
-                match c2 {
-                    Some(c2) => {
-                        let w = 1.0 / (1.0 + r.norm_squared() / c2);
-                        a += j.transpose() * &j * w;
-                        g += j.transpose() * r * w;
-                    }
-                    None => {
-                        a += j.transpose() * &j;
-                        g += j.transpose() * r;
-                    }
-                }
+                let w = c2.map_or(1.0, |c2| 1.0 / (1.0 + r.norm_squared() / c2));
+                a += j.transpose() * &j * w;
+                g += j.transpose() * r * w;
             }
             let Some(delta) = a.cholesky().map(|c| c.solve(&g)) else {
                 break;

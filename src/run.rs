@@ -781,8 +781,12 @@ where
                 ),
                 None => bank::Starts::ungridded(&given_starts),
             };
+            // Whether a search leaves the record unexplained in a scene with states besides the
+            // object's: then the walls may be off, and the search is made again around others.
+            let has_other_states = !bank::other_states(system).is_empty();
+            let unexplained = |s: &bank::Starts<N>| s.gridded && !s.explained && has_other_states;
             let mut first = first_search(Around::Fitted);
-            if first.gridded && !first.explained && !bank::other_states(system).is_empty() {
+            if unexplained(&first) {
                 let robust = first_search(Around::FittedRobustly);
                 if robust.explained {
                     first = robust;
@@ -800,8 +804,7 @@ where
             // When no grid fit explains the record, the grid's other states (a corner's walls)
             // may be far off: the search runs again, holding them where the best filter found
             // them and where the scenario puts them.
-            let search_again =
-                first.gridded && !first.explained && !bank::other_states(system).is_empty();
+            let search_again = unexplained(&first);
             // A short record in memory: the bank keeps its filters' rows, and the winner's
             // table is made from them instead of by running its filter again.
             let keep_rows = |hypotheses: usize| {
