@@ -239,11 +239,42 @@ impl StagedFiles {
         }
         // The folders now hold the run's files: they stay whatever happens next.
         self.created.clear();
-        for folder in &self.folders {
-            sync_folder(folder).map_err(write_error(folder))?;
-        }
-        Ok(())
+        sync_folders(&self.folders)
     }
+}
+
+/// Fsyncs every folder, each but the first on a thread of its own, so that the file system can
+/// commit them together (one journal commit instead of one after another); every fsync has
+/// returned when this does, and the first failure in the folders' order is reported.
+fn sync_folders(folders: &[PathBuf]) -> Result<(), Error> {
+    let Some((first, rest)) = folders.split_first() else {
+        return Ok(());
+    };
+    std::thread::scope(|scope| {
+        let others: Vec<_> = rest
+            .iter()
+            .map(|folder| {
+                let spawned = std::thread::Builder::new()
+                    .name("fsync-folder".into())
+                    .spawn_scoped(scope, move || sync_folder(folder));
+                (folder, spawned)
+            })
+            .collect();
+        let mut result = sync_folder(first).map_err(write_error(first));
+        for (folder, spawned) in others {
+            // A thread that could not start leaves its folder to this one.
+            let synced = match spawned {
+                Ok(handle) => handle
+                    .join()
+                    .unwrap_or_else(|_| Err(std::io::Error::other("the fsync thread failed"))),
+                Err(_) => sync_folder(folder),
+            };
+            if result.is_ok() {
+                result = synced.map_err(write_error(folder));
+            }
+        }
+        result
+    })
 }
 
 #[cfg(test)]

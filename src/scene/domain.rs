@@ -67,7 +67,7 @@ pub fn project_sphere<const M: usize>(
                 let direction = if distance > 1e-12 {
                     offset / distance
                 } else {
-                    Vector2::new(0.0, if theta.sin() >= 0.0 { 1.0 } else { -1.0 })
+                    across_axis(*theta)
                 };
                 center = e.position + direction * needed;
                 pass_moved = true;
@@ -84,6 +84,16 @@ pub fn project_sphere<const M: usize>(
         moved = true;
     }
     moved
+}
+
+/// The way out for a centre on an electrode's own centre: straight across the probe's axis, to
+/// the side of θ. Out of line and cold: inline, LLVM hoists the sine out of the projection's loop
+/// (a pure intrinsic may be computed ahead of its test) and pays a libm call at every projection
+/// of a near sphere.
+#[cold]
+#[inline(never)]
+fn across_axis(theta: f64) -> Vector2<f64> {
+    Vector2::new(0.0, if theta.sin() >= 0.0 { 1.0 } else { -1.0 })
 }
 
 /// Whether a sphere (centre in the sensor frame) is physical: a finite centre, a > 0 and clear
