@@ -10,7 +10,11 @@
 //! scenario's `initial` and its mirror image run unless the best fit explains the record to its
 //! noise (a χ² test over up to [`GOODNESS_ROWS`] rows, [`explains`]). The filters then run side by side
 //! over the record; a hypothesis that falls [`PRUNE_NATS`] behind the best, or that has
-//! converged onto a better one, is dropped. When no grid fit explains the record, the caller
+//! converged onto a better one, is dropped. In a scene with other states (a corner's walls), the
+//! first search ([`first_search`]) is made around their fit without an object: the robust fit
+//! where it lies far from the least-squares one (the object has pulled that one off), the
+//! least-squares fit otherwise, and around the other fit when no fit of the first search
+//! explains the record. When no grid fit explains the record, the caller
 //! searches again with the other states (a corner's walls) held where a filter or the scenario
 //! puts them ([`Around::Held`]); when a fit of either of those searches explains the record,
 //! their fits are screened together, each against the best of both ([`screen_together`]).
@@ -68,6 +72,12 @@ pub const DISTINCT_FITS: f64 = 1e-2;
 /// rows' |r_k|² (c twice the median residual's norm), so that rows near the median weigh about
 /// 0.8 and a row an object perturbs ten times more than the median weighs about 0.04.
 pub const ROBUST_SCALE: f64 = 4.0;
+/// The first search's least-squares and robust fits of the other states without an object
+/// ([`Around::Fitted`], [`Around::FittedRobustly`]) lying farther apart than this fraction of the
+/// probe's length in some wall say that the object's rows have pulled the least-squares fit:
+/// the robust one is then searched first.
+pub const PULLED_WALLS: f64 = 0.25;
+
 /// Most rows (evenly thinned) over which the best grid fit is checked against the noise.
 pub const GOODNESS_ROWS: usize = 4096;
 /// How far (in standard deviations √(2ν)) a χ² may lie above its ν = cells − N degrees of
@@ -489,9 +499,12 @@ pub fn starts<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     around: Around,
 ) -> Starts<N> {
     match Grid::new(system, source, path, inv_sd, base, spread, evaluations) {
-        Some(grid) => starts_on(
-            system, &grid, inv_sd, base, base_sd, spread, given, size, around,
-        ),
+        Some(grid) => {
+            let far_world = grid.fit_without_object(system, base, base_sd, around);
+            starts_on(
+                system, &grid, &far_world, inv_sd, base_sd, spread, given, size,
+            )
+        }
         None => Starts::ungridded(given),
     }
 }
@@ -599,20 +612,115 @@ impl<const M: usize> Grid<M> {
             measured_rows: source.counts().measured_rows,
         })
     }
+
+    /// The state without an object around which a search around `base` scores its cells: the
+    /// object far away and the other states (a corner's walls) fitted to the scored rows by three
+    /// Gauss–Newton steps from `base`, its σ as a prior ([`Around::Fitted`], or robustly with
+    /// [`Around::FittedRobustly`]), or held at `base` ([`Around::Held`]).
+    pub fn fit_without_object<const N: usize, S: StaticWorld<N, M> + Sync>(
+        &self,
+        system: &S,
+        base: &SVector<f64, N>,
+        base_sd: &SVector<f64, N>,
+        around: Around,
+    ) -> WithoutObject<N> {
+        let others = other_states(system);
+        let k_others = others.len();
+        let (rows, poses) = (&self.rows, self.poses.as_slice());
+        let prior =
+            DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
+        let mut far = without_object(system, base);
+        // The other states fitted without an object, the prior keeping them near `base`; in a
+        // second search (`Around::Held`) they stay at `base`.
+        if k_others > 0 && around != Around::Held {
+            for _ in 0..3 {
+                let mut a = DMatrix::<f64>::from_diagonal(&prior);
+                let mut g = DVector::<f64>::from_iterator(
+                    k_others,
+                    others
+                        .iter()
+                        .map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
+                );
+                // Each row's residual and Jacobian on any core; their sums in row order.
+                let terms: Vec<_> = rows
+                    .par_iter()
+                    .map(|(k, z, weights)| {
+                        residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)
+                    })
+                    .collect();
+                // Robustly: each row weighted by the Cauchy weight 1 / (1 + |r_k|²/c²), with
+                // c² = ROBUST_SCALE × the median |r_k|² of this step, so that the rows an object
+                // perturbs far beyond the rest weigh little (iteratively reweighted least squares).
+                let c2 = (around == Around::FittedRobustly).then(|| {
+                    let mut squares: Vec<f64> = terms
+                        .iter()
+                        .flatten()
+                        .map(|(r, _)| r.norm_squared())
+                        .collect();
+                    squares.sort_by(f64::total_cmp);
+                    let median = squares.get(squares.len() / 2).copied().unwrap_or(1.0);
+                    ROBUST_SCALE * median.max(f64::MIN_POSITIVE)
+                });
+                // (A least-squares row weighs exactly 1: its terms are the unweighted ones, to the bit.)
+                for (r, j) in terms.into_iter().flatten() {
+                    let r = DVector::from_column_slice(r.as_slice());
+                    let w = c2.map_or(1.0, |c2| 1.0 / (1.0 + r.norm_squared() / c2));
+                    a += j.transpose() * &j * w;
+                    g += j.transpose() * r * w;
+                }
+                let Some(delta) = a.cholesky().map(|c| c.solve(&g)) else {
+                    break;
+                };
+                for (c, &i) in others.iter().enumerate() {
+                    far[i] += delta[c];
+                }
+                let mut projected = far;
+                system.project(&mut projected);
+                far = projected;
+            }
+        }
+        WithoutObject { x: far, around }
+    }
 }
 
-/// [`starts`] on a grid already made around `base`'s other states ([`Grid::new`]).
+/// The state without an object around which a search scores its cells, and how its other
+/// states were found ([`Grid::fit_without_object`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WithoutObject<const N: usize> {
+    /// The state: the object far away, the other states fitted or held.
+    pub x: SVector<f64, N>,
+    /// How the other states were found.
+    pub around: Around,
+}
+
+impl<const N: usize> WithoutObject<N> {
+    /// Whether its other states that are not angles (a corner's walls, in metres) lie farther
+    /// than `tolerance` from `other`'s in some state.
+    pub fn differs_from<const M: usize, S: StaticWorld<N, M>>(
+        &self,
+        system: &S,
+        other: &Self,
+        tolerance: f64,
+    ) -> bool {
+        other_states(system)
+            .into_iter()
+            .filter(|&i| !system.is_angle(i))
+            .any(|i| (self.x[i] - other.x[i]).abs() > tolerance)
+    }
+}
+
+/// [`starts`] on a grid already made around `base`'s other states ([`Grid::new`]), around the
+/// world without an object `far_world` ([`Grid::fit_without_object`] on that grid).
 #[allow(clippy::too_many_arguments)]
 pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     grid: &Grid<M>,
+    far_world: &WithoutObject<N>,
     inv_sd: &SVector<f64, M>,
-    base: &SVector<f64, N>,
     base_sd: &SVector<f64, N>,
     spread: &Spread,
     given: &[Start<N>],
     size: usize,
-    around: Around,
 ) -> Starts<N> {
     let count = size.saturating_sub(given.len());
     let o = system.object_offset();
@@ -622,11 +730,10 @@ pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let contrast = system.contrast_index();
     let others = other_states(system);
     let k_others = others.len();
-    let origin = match around {
+    let origin = match far_world.around {
         Around::Fitted | Around::FittedRobustly => Origin::Grid,
         Around::Held => Origin::Regrid,
     };
-    let mut far = without_object(system, base);
     let Grid {
         h,
         ref cells,
@@ -641,55 +748,7 @@ pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let prior =
         DVector::<f64>::from_iterator(k_others, others.iter().map(|&i| base_sd[i].powi(-2)));
 
-    // The other states fitted without an object, the prior keeping them near `base`; in a
-    // second search (`Around::Held`) they stay at `base`.
-    if k_others > 0 && around != Around::Held {
-        for _ in 0..3 {
-            let mut a = DMatrix::<f64>::from_diagonal(&prior);
-            let mut g = DVector::<f64>::from_iterator(
-                k_others,
-                others
-                    .iter()
-                    .map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
-            );
-            // Each row's residual and Jacobian on any core; their sums in row order.
-            let terms: Vec<_> = rows
-                .par_iter()
-                .map(|(k, z, weights)| {
-                    residual_and_jacobian(system, &far, &poses[*k], z, weights, &others)
-                })
-                .collect();
-            // Robustly: each row weighted by the Cauchy weight 1 / (1 + |r_k|²/c²), with
-            // c² = ROBUST_SCALE × the median |r_k|² of this step, so that the rows an object
-            // perturbs far beyond the rest weigh little (iteratively reweighted least squares).
-            let c2 = (around == Around::FittedRobustly).then(|| {
-                let mut squares: Vec<f64> = terms
-                    .iter()
-                    .flatten()
-                    .map(|(r, _)| r.norm_squared())
-                    .collect();
-                squares.sort_by(f64::total_cmp);
-                let median = squares.get(squares.len() / 2).copied().unwrap_or(1.0);
-                ROBUST_SCALE * median.max(f64::MIN_POSITIVE)
-            });
-            // (A least-squares row weighs exactly 1: its terms are the unweighted ones, to the bit.)
-            for (r, j) in terms.into_iter().flatten() {
-                let r = DVector::from_column_slice(r.as_slice());
-                let w = c2.map_or(1.0, |c2| 1.0 / (1.0 + r.norm_squared() / c2));
-                a += j.transpose() * &j * w;
-                g += j.transpose() * r * w;
-            }
-            let Some(delta) = a.cholesky().map(|c| c.solve(&g)) else {
-                break;
-            };
-            for (c, &i) in others.iter().enumerate() {
-                far[i] += delta[c];
-            }
-            let mut projected = far;
-            system.project(&mut projected);
-            far = projected;
-        }
-    }
+    let far = far_world.x;
     // Along the scored rows: the whitened residual without an object and its Jacobian W_k.
     let without: Vec<Option<RowWithout<N, M>>> = rows
         .par_iter()
@@ -919,6 +978,83 @@ pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         candidates,
         gridded: true,
         explained: explained.is_some(),
+    }
+}
+
+/// The first search and the fits of the other states it was made around, in the order searched.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FirstSearch<const N: usize> {
+    /// The starts of the search kept.
+    pub starts: Starts<N>,
+    /// The fits searched around, in order ([`Around::Fitted`], [`Around::FittedRobustly`]).
+    pub searched: Vec<Around>,
+}
+
+/// The first search ([`starts_on`]) on `grid` (the given starts alone without one), around the
+/// other states fitted without an object by least squares and robustly ([`Around::Fitted`],
+/// [`Around::FittedRobustly`], the two fits made side by side). Where the two fits agree, the
+/// least-squares one is searched, and the robust one only when no fit of the first explains the
+/// record. Where they lie more than [`PULLED_WALLS`] of the probe's length apart in some wall,
+/// the object's rows have pulled the least-squares fit off: the robust one is searched first,
+/// and the least-squares one only when no fit of the robust search explains the record. Either
+/// way the robust search is kept when it explains the record, the least-squares one otherwise;
+/// the order only spares a search (on simulated corners the robust search explained every record
+/// the least-squares one did). A scene with no other states has one search.
+#[allow(clippy::too_many_arguments)]
+pub fn first_search<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+    system: &S,
+    grid: Option<&Grid<M>>,
+    inv_sd: &SVector<f64, M>,
+    base: &SVector<f64, N>,
+    base_sd: &SVector<f64, N>,
+    spread: &Spread,
+    given: &[Start<N>],
+    size: usize,
+) -> FirstSearch<N> {
+    let Some(grid) = grid else {
+        return FirstSearch {
+            starts: Starts::ungridded(given),
+            searched: Vec::new(),
+        };
+    };
+    let fit = |around| grid.fit_without_object(system, base, base_sd, around);
+    let search = |far_world: &WithoutObject<N>| {
+        starts_on(
+            system, grid, far_world, inv_sd, base_sd, spread, given, size,
+        )
+    };
+    if other_states(system).is_empty() {
+        return FirstSearch {
+            starts: search(&fit(Around::Fitted)),
+            searched: vec![Around::Fitted],
+        };
+    }
+    let (least_squares, robust) =
+        rayon::join(|| fit(Around::Fitted), || fit(Around::FittedRobustly));
+    let pulled = robust.differs_from(system, &least_squares, PULLED_WALLS * spread.probe_length);
+    let (first, then) = if pulled {
+        (&robust, &least_squares)
+    } else {
+        (&least_squares, &robust)
+    };
+    let searched = search(first);
+    if searched.explained {
+        return FirstSearch {
+            starts: searched,
+            searched: vec![first.around],
+        };
+    }
+    let again = search(then);
+    let order = vec![first.around, then.around];
+    // The robust search when it explains the record, the least-squares one otherwise.
+    let starts = if pulled || again.explained {
+        again
+    } else {
+        searched
+    };
+    FirstSearch {
+        starts,
+        searched: order,
     }
 }
 

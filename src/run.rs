@@ -754,10 +754,8 @@ where
                         around,
                     )
                 };
-            // The first search, around the walls fitted by least squares and, when no fit of it
-            // explains the record and the scene has states besides the object's, around a
-            // robust fit of them (the object may have pulled the least-squares fit off), kept
-            // when one of its fits explains the record. The two share their cells and rows.
+            // The first search (least-squares and robust fits of the walls without an object,
+            // sharing one grid's cells and rows): see `bank::first_search`.
             let grid = bank::Grid::new(
                 system,
                 source,
@@ -767,31 +765,21 @@ where
                 &spread(scenario),
                 bank::grid_evaluations(rows, N),
             );
-            let first_search = |around| match &grid {
-                Some(grid) => bank::starts_on(
-                    system,
-                    grid,
-                    &inv_sd,
-                    &template.x,
-                    &initial_sd,
-                    &spread(scenario),
-                    &given_starts,
-                    size,
-                    around,
-                ),
-                None => bank::Starts::ungridded(&given_starts),
-            };
+            let first = bank::first_search(
+                system,
+                grid.as_ref(),
+                &inv_sd,
+                &template.x,
+                &initial_sd,
+                &spread(scenario),
+                &given_starts,
+                size,
+            )
+            .starts;
             // Whether a search leaves the record unexplained in a scene with states besides the
             // object's: then the walls may be off, and the search is made again around others.
             let has_other_states = !bank::other_states(system).is_empty();
             let unexplained = |s: &bank::Starts<N>| s.gridded && !s.explained && has_other_states;
-            let mut first = first_search(Around::Fitted);
-            if unexplained(&first) {
-                let robust = first_search(Around::FittedRobustly);
-                if robust.explained {
-                    first = robust;
-                }
-            }
             drop(grid);
             let running = unscreened_starts(&first.candidates);
             if running.is_empty() {

@@ -159,13 +159,19 @@ fn corner_record(truth: [f64; 6], seed: f64) -> (Scenario, Experiment) {
     (scenario, experiment)
 }
 
-/// The first search of a corner record, around its walls fitted without an object by least
-/// squares or robustly: its starts, and whether its best fit explains the record.
-fn first_search(
-    scenario: &Scenario,
-    experiment: &Experiment,
-    around: bank::Around,
-) -> bank::Starts<6> {
+/// What a corner record's first search needs: the system, the first estimate and its σ, 1/σ of
+/// the receivers, the scenario's given starts (its initial and their mirror image) and the grid.
+struct FirstSearchInputs {
+    system: elocate::scene::CornerSystem<3>,
+    base: nalgebra::SVector<f64, 6>,
+    base_sd: nalgebra::SVector<f64, 6>,
+    inv_sd: nalgebra::SVector<f64, 3>,
+    given: [bank::Start<6>; 2],
+    spread: bank::Spread,
+    grid: Option<bank::Grid<3>>,
+}
+
+fn first_search_inputs(scenario: &Scenario, experiment: &Experiment) -> FirstSearchInputs {
     use elocate::scene::CornerSystem;
     use elocate::world::PathSummary;
     use nalgebra::SVector;
@@ -184,20 +190,160 @@ fn first_search(
         origin: Origin::Mirror,
         ..given
     };
-    let rows = experiment.t.len();
-    bank::starts(
+    let spread = elocate::run::spread(scenario);
+    let grid = bank::Grid::new(
         &system,
         experiment,
         &PathSummary::of(experiment).unwrap(),
         &inv_sd,
         &template.x,
-        &base_sd,
-        &elocate::run::spread(scenario),
-        &[given, mirror],
+        &spread,
+        bank::grid_evaluations(experiment.t.len(), 6),
+    );
+    FirstSearchInputs {
+        system,
+        base: template.x,
+        base_sd,
+        inv_sd,
+        given: [given, mirror],
+        spread,
+        grid,
+    }
+}
+
+/// The first search of a corner record, around its walls fitted without an object by least
+/// squares or robustly: its starts, and whether its best fit explains the record.
+fn first_search(
+    scenario: &Scenario,
+    experiment: &Experiment,
+    around: bank::Around,
+) -> bank::Starts<6> {
+    use elocate::world::PathSummary;
+    let inputs = first_search_inputs(scenario, experiment);
+    bank::starts(
+        &inputs.system,
+        experiment,
+        &PathSummary::of(experiment).unwrap(),
+        &inputs.inv_sd,
+        &inputs.base,
+        &inputs.base_sd,
+        &inputs.spread,
+        &inputs.given,
         8,
-        bank::grid_evaluations(rows, 6),
+        bank::grid_evaluations(experiment.t.len(), 6),
         around,
     )
+}
+
+/// The run's first search of a corner record (`bank::first_search`), and how far apart (m) its
+/// least-squares and robust fits of the walls without an object lie: the larger of |Δdx| and
+/// |Δdy|.
+fn run_first_search(scenario: &Scenario, experiment: &Experiment) -> (bank::FirstSearch<6>, f64) {
+    let inputs = first_search_inputs(scenario, experiment);
+    let grid = inputs.grid.as_ref().expect("a grid");
+    let fit =
+        |around| grid.fit_without_object(&inputs.system, &inputs.base, &inputs.base_sd, around);
+    let (least_squares, robust) = (fit(bank::Around::Fitted), fit(bank::Around::FittedRobustly));
+    let apart = (0..2)
+        .map(|i| (least_squares.x[i] - robust.x[i]).abs())
+        .fold(0.0, f64::max);
+    let search = bank::first_search(
+        &inputs.system,
+        inputs.grid.as_ref(),
+        &inputs.inv_sd,
+        &inputs.base,
+        &inputs.base_sd,
+        &inputs.spread,
+        &inputs.given,
+        8,
+    );
+    (search, apart)
+}
+
+/// Where the first search's two fits of the walls without an object disagree by more than
+/// `PULLED_WALLS` of the probe's length (ℓ = 0.219 m here, so 5.5 cm), the robust fit is searched
+/// first, and the least-squares search is spared when the robust one explains the record. The
+/// search kept is the same as before, to the bit: the robust search where it explains the
+/// record, the least-squares one where neither does.
+/// - The bundled corner: the fits lie 1.7 cm apart (measured); the least-squares search runs
+///   alone and explains the record.
+/// - The three records of the robust test below: 9.8–11.6 cm apart (measured); the robust search
+///   runs alone, and it is the search made around the robust fit on its own.
+/// - The two records of the second-search test: 16.0 and 6.3 cm apart (measured); neither
+///   search explains them, so both run, robust first, and the least-squares one is kept.
+#[test]
+fn the_first_search_begins_around_the_robust_fit_where_the_two_fits_of_the_walls_disagree() {
+    use bank::Around::{Fitted, FittedRobustly};
+    let scenario = load("scenarios/corner.toml", &[]);
+    let experiment = simulated("scenarios/corner.toml");
+    let (search, apart) = run_first_search(&scenario, &experiment);
+    let tolerance = bank::PULLED_WALLS * elocate::run::spread(&scenario).probe_length;
+    assert!((tolerance - 0.0547).abs() < 1e-4, "{tolerance}");
+    assert!(
+        (apart - 0.0173).abs() < 2e-3,
+        "bundled corner: {apart} m apart"
+    );
+    assert_eq!(search.searched, vec![Fitted]);
+    assert!(search.starts.explained);
+    assert_eq!(search.starts, first_search(&scenario, &experiment, Fitted));
+
+    for (truth, seed, measured) in [
+        ([-0.565, 0.235, 0.024, 0.170, 0.443, -0.054], 225.0, 0.1158),
+        ([-0.243, 0.225, 0.026, 0.133, 0.476, 0.070], 605.0, 0.0981),
+        ([-0.524, 0.337, 0.035, 0.129, 0.500, -0.018], 155.0, 0.0986),
+    ] {
+        let (scenario, experiment) = corner_record(truth, seed);
+        let (search, apart) = run_first_search(&scenario, &experiment);
+        assert!(
+            apart > tolerance && (apart - measured).abs() < 2e-3,
+            "seed {seed}: {apart} m apart (measured {measured})"
+        );
+        assert_eq!(search.searched, vec![FittedRobustly], "seed {seed}");
+        assert_eq!(
+            search.starts,
+            first_search(&scenario, &experiment, FittedRobustly),
+            "seed {seed}"
+        );
+    }
+    for (truth, seed, measured) in [
+        ([-0.117, 0.245, 0.018, 0.206, 0.501, 0.013], 139.0, 0.1600),
+        ([-0.168, 0.282, 0.026, 0.220, 0.465, -0.017], 538.0, 0.0628),
+    ] {
+        let (scenario, experiment) = corner_record(truth, seed);
+        let (search, apart) = run_first_search(&scenario, &experiment);
+        assert!(
+            apart > tolerance && (apart - measured).abs() < 2e-3,
+            "seed {seed}: {apart} m apart (measured {measured})"
+        );
+        assert_eq!(search.searched, vec![FittedRobustly, Fitted], "seed {seed}");
+        assert!(!search.starts.explained, "seed {seed}");
+        assert_eq!(
+            search.starts,
+            first_search(&scenario, &experiment, Fitted),
+            "seed {seed}"
+        );
+    }
+}
+
+/// `WithoutObject::differs_from` compares the other states that are not angles (a corner's
+/// walls, in metres) and ignores θc: walls 3 cm apart in dy differ at a tolerance of 2 cm and not
+/// at 5 cm, whatever their θc; the object's states do not count.
+#[test]
+fn two_worlds_without_an_object_differ_by_their_walls_alone() {
+    use nalgebra::SVector;
+    let system = elocate::scene::CornerSystem::new(
+        load("scenarios/corner.toml", &[])
+            .measurement_model::<3>()
+            .unwrap(),
+    );
+    let world = |dy: f64, theta_c: f64, d: f64| bank::WithoutObject {
+        x: SVector::<f64, 6>::from_column_slice(&[0.4, dy, theta_c, d, 0.3, 0.02]),
+        around: bank::Around::Fitted,
+    };
+    let (a, b) = (world(0.20, 0.0, 0.3), world(0.23, 0.5, 5.0));
+    assert!(a.differs_from(&system, &b, 0.02));
+    assert!(!a.differs_from(&system, &b, 0.05));
+    assert!(!a.differs_from(&system, &world(0.20, 1.0, 1e3), 1e-12));
 }
 
 /// Three simulated corners (the bundled scenario's probe, path and first estimates; each sphere
