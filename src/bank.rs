@@ -694,18 +694,29 @@ pub struct WithoutObject<const N: usize> {
 }
 
 impl<const N: usize> WithoutObject<N> {
-    /// Whether its other states that are not angles (a corner's walls, in metres) lie farther
-    /// than `tolerance` from `other`'s in some state.
+    /// How far its other states that are not angles (a corner's walls, in metres) lie from
+    /// `other`'s: the largest difference of one state (0 without such states).
+    pub fn distance_to<const M: usize, S: StaticWorld<N, M>>(
+        &self,
+        system: &S,
+        other: &Self,
+    ) -> f64 {
+        other_states(system)
+            .into_iter()
+            .filter(|&i| !system.is_angle(i))
+            .map(|i| (self.x[i] - other.x[i]).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether its other states that are not angles lie farther than `tolerance` from `other`'s
+    /// in some state ([`WithoutObject::distance_to`]).
     pub fn differs_from<const M: usize, S: StaticWorld<N, M>>(
         &self,
         system: &S,
         other: &Self,
         tolerance: f64,
     ) -> bool {
-        other_states(system)
-            .into_iter()
-            .filter(|&i| !system.is_angle(i))
-            .any(|i| (self.x[i] - other.x[i]).abs() > tolerance)
+        self.distance_to(system, other) > tolerance
     }
 }
 

@@ -236,17 +236,15 @@ fn first_search(
 }
 
 /// The run's first search of a corner record (`bank::first_search`), and how far apart (m) its
-/// least-squares and robust fits of the walls without an object lie: the larger of |Δdx| and
-/// |Δdy|.
+/// least-squares and robust fits of the walls without an object lie (`distance_to`: the larger
+/// of |Δdx| and |Δdy|).
 fn run_first_search(scenario: &Scenario, experiment: &Experiment) -> (bank::FirstSearch<6>, f64) {
     let inputs = first_search_inputs(scenario, experiment);
     let grid = inputs.grid.as_ref().expect("a grid");
     let fit =
         |around| grid.fit_without_object(&inputs.system, &inputs.base, &inputs.base_sd, around);
     let (least_squares, robust) = (fit(bank::Around::Fitted), fit(bank::Around::FittedRobustly));
-    let apart = (0..2)
-        .map(|i| (least_squares.x[i] - robust.x[i]).abs())
-        .fold(0.0, f64::max);
+    let apart = robust.distance_to(&inputs.system, &least_squares);
     let search = bank::first_search(
         &inputs.system,
         inputs.grid.as_ref(),
@@ -287,10 +285,39 @@ fn the_first_search_begins_around_the_robust_fit_where_the_two_fits_of_the_walls
     assert!(search.starts.explained);
     assert_eq!(search.starts, first_search(&scenario, &experiment, Fitted));
 
-    for (truth, seed, measured) in [
-        ([-0.565, 0.235, 0.024, 0.170, 0.443, -0.054], 225.0, 0.1158),
-        ([-0.243, 0.225, 0.026, 0.133, 0.476, 0.070], 605.0, 0.0981),
-        ([-0.524, 0.337, 0.035, 0.129, 0.500, -0.018], 155.0, 0.0986),
+    // The order searched; the last search is the one kept, and only a lone search explains.
+    let (robust_alone, both) = (&[FittedRobustly][..], &[FittedRobustly, Fitted][..]);
+    for (truth, seed, measured, order) in [
+        (
+            [-0.565, 0.235, 0.024, 0.170, 0.443, -0.054],
+            225.0,
+            0.1158,
+            robust_alone,
+        ),
+        (
+            [-0.243, 0.225, 0.026, 0.133, 0.476, 0.070],
+            605.0,
+            0.0981,
+            robust_alone,
+        ),
+        (
+            [-0.524, 0.337, 0.035, 0.129, 0.500, -0.018],
+            155.0,
+            0.0986,
+            robust_alone,
+        ),
+        (
+            [-0.117, 0.245, 0.018, 0.206, 0.501, 0.013],
+            139.0,
+            0.1600,
+            both,
+        ),
+        (
+            [-0.168, 0.282, 0.026, 0.220, 0.465, -0.017],
+            538.0,
+            0.0628,
+            both,
+        ),
     ] {
         let (scenario, experiment) = corner_record(truth, seed);
         let (search, apart) = run_first_search(&scenario, &experiment);
@@ -298,36 +325,20 @@ fn the_first_search_begins_around_the_robust_fit_where_the_two_fits_of_the_walls
             apart > tolerance && (apart - measured).abs() < 2e-3,
             "seed {seed}: {apart} m apart (measured {measured})"
         );
-        assert_eq!(search.searched, vec![FittedRobustly], "seed {seed}");
+        assert_eq!(search.searched, order, "seed {seed}");
+        assert_eq!(search.starts.explained, order.len() == 1, "seed {seed}");
+        let kept = *order.last().unwrap();
         assert_eq!(
             search.starts,
-            first_search(&scenario, &experiment, FittedRobustly),
-            "seed {seed}"
-        );
-    }
-    for (truth, seed, measured) in [
-        ([-0.117, 0.245, 0.018, 0.206, 0.501, 0.013], 139.0, 0.1600),
-        ([-0.168, 0.282, 0.026, 0.220, 0.465, -0.017], 538.0, 0.0628),
-    ] {
-        let (scenario, experiment) = corner_record(truth, seed);
-        let (search, apart) = run_first_search(&scenario, &experiment);
-        assert!(
-            apart > tolerance && (apart - measured).abs() < 2e-3,
-            "seed {seed}: {apart} m apart (measured {measured})"
-        );
-        assert_eq!(search.searched, vec![FittedRobustly, Fitted], "seed {seed}");
-        assert!(!search.starts.explained, "seed {seed}");
-        assert_eq!(
-            search.starts,
-            first_search(&scenario, &experiment, Fitted),
+            first_search(&scenario, &experiment, kept),
             "seed {seed}"
         );
     }
 }
 
-/// `WithoutObject::differs_from` compares the other states that are not angles (a corner's
-/// walls, in metres) and ignores θc: walls 3 cm apart in dy differ at a tolerance of 2 cm and not
-/// at 5 cm, whatever their θc; the object's states do not count.
+/// `WithoutObject::distance_to` and `differs_from` compare the other states that are not angles
+/// (a corner's walls, in metres) and ignore θc: walls 3 cm apart in dy lie 0.03 m apart and differ
+/// at a tolerance of 2 cm and not at 5 cm, whatever their θc; the object's states do not count.
 #[test]
 fn two_worlds_without_an_object_differ_by_their_walls_alone() {
     use nalgebra::SVector;
@@ -341,6 +352,7 @@ fn two_worlds_without_an_object_differ_by_their_walls_alone() {
         around: bank::Around::Fitted,
     };
     let (a, b) = (world(0.20, 0.0, 0.3), world(0.23, 0.5, 5.0));
+    assert!((a.distance_to(&system, &b) - 0.03).abs() < 1e-12);
     assert!(a.differs_from(&system, &b, 0.02));
     assert!(!a.differs_from(&system, &b, 0.05));
     assert!(!a.differs_from(&system, &world(0.20, 1.0, 1e3), 1e-12));
