@@ -258,19 +258,21 @@ fn run_first_search(scenario: &Scenario, experiment: &Experiment) -> (bank::Firs
     (search, apart)
 }
 
-/// Where the first search's two fits of the walls without an object disagree by more than
-/// `PULLED_WALLS` of the probe's length (ℓ = 0.219 m here, so 5.5 cm), the robust fit is searched
-/// first, and the least-squares search is spared when the robust one explains the record. The
-/// search kept is the same as before, to the bit: the robust search where it explains the
-/// record, the least-squares one where neither does.
-/// - The bundled corner: the fits lie 1.7 cm apart (measured); the least-squares search runs
-///   alone and explains the record.
-/// - The three records of the robust test below: 9.8–11.6 cm apart (measured); the robust search
-///   runs alone, and it is the search made around the robust fit on its own.
-/// - The two records of the second-search test: 16.0 and 6.3 cm apart (measured); neither
-///   search explains them, so both run, robust first, and the least-squares one is kept.
+/// The first search begins around the least-squares fit of the walls without an object where
+/// the robust fit lies within `PULLED_WALLS` of the probe's length of it (ℓ = 0.219 m here, so
+/// 5.5 cm), and around the robust fit first where it lies farther (the comparison is checked in
+/// closed form below). The search kept is the first that explains the record, the least-squares
+/// one where neither does. Since the two fits run until they converge
+/// (`bank::Grid::fit_without_object`), they lie within that distance on every record here, so the
+/// least-squares search comes first on all of them:
+/// - the bundled corner, and the three records of the next test and the seed-906 record of the
+///   second-search test below (0.0–4.5 cm apart, measured): it explains the record alone. With
+///   three unchecked Gauss–Newton steps the three lay 9.8–11.6 cm apart, and only the robust
+///   search explained them;
+/// - the two records of the second-search test (3.9 and 0.6 cm apart, measured): neither search
+///   explains them, so both run and the least-squares one is kept.
 #[test]
-fn the_first_search_begins_around_the_robust_fit_where_the_two_fits_of_the_walls_disagree() {
+fn the_first_search_begins_around_the_least_squares_fit_where_the_two_fits_of_the_walls_agree() {
     use bank::Around::{Fitted, FittedRobustly};
     let scenario = load("scenarios/corner.toml", &[]);
     let experiment = simulated("scenarios/corner.toml");
@@ -278,7 +280,7 @@ fn the_first_search_begins_around_the_robust_fit_where_the_two_fits_of_the_walls
     let tolerance = bank::PULLED_WALLS * elocate::run::spread(&scenario).probe_length;
     assert!((tolerance - 0.0547).abs() < 1e-4, "{tolerance}");
     assert!(
-        (apart - 0.0173).abs() < 2e-3,
+        (apart - 0.0422).abs() < 2e-3,
         "bundled corner: {apart} m apart"
     );
     assert_eq!(search.searched, vec![Fitted]);
@@ -286,51 +288,56 @@ fn the_first_search_begins_around_the_robust_fit_where_the_two_fits_of_the_walls
     assert_eq!(search.starts, first_search(&scenario, &experiment, Fitted));
 
     // The order searched; the last search is the one kept, and only a lone search explains.
-    let (robust_alone, both) = (&[FittedRobustly][..], &[FittedRobustly, Fitted][..]);
+    let (alone, both) = (&[Fitted][..], &[Fitted, FittedRobustly][..]);
     for (truth, seed, measured, order) in [
         (
             [-0.565, 0.235, 0.024, 0.170, 0.443, -0.054],
             225.0,
-            0.1158,
-            robust_alone,
+            0.0000,
+            alone,
         ),
         (
             [-0.243, 0.225, 0.026, 0.133, 0.476, 0.070],
             605.0,
-            0.0981,
-            robust_alone,
+            0.0069,
+            alone,
         ),
         (
             [-0.524, 0.337, 0.035, 0.129, 0.500, -0.018],
             155.0,
-            0.0986,
-            robust_alone,
+            0.0447,
+            alone,
+        ),
+        (
+            [0.481, 0.339, 0.022, 0.213, 0.511, -0.015],
+            906.0,
+            0.0001,
+            alone,
         ),
         (
             [-0.117, 0.245, 0.018, 0.206, 0.501, 0.013],
             139.0,
-            0.1600,
+            0.0385,
             both,
         ),
         (
             [-0.168, 0.282, 0.026, 0.220, 0.465, -0.017],
             538.0,
-            0.0628,
+            0.0064,
             both,
         ),
     ] {
         let (scenario, experiment) = corner_record(truth, seed);
         let (search, apart) = run_first_search(&scenario, &experiment);
         assert!(
-            apart > tolerance && (apart - measured).abs() < 2e-3,
+            apart < tolerance && (apart - measured).abs() < 2e-3,
             "seed {seed}: {apart} m apart (measured {measured})"
         );
         assert_eq!(search.searched, order, "seed {seed}");
         assert_eq!(search.starts.explained, order.len() == 1, "seed {seed}");
-        let kept = *order.last().unwrap();
         assert_eq!(
             search.starts,
-            first_search(&scenario, &experiment, kept),
+            first_search(&scenario, &experiment, Fitted),
             "seed {seed}"
         );
     }
@@ -359,17 +366,15 @@ fn two_worlds_without_an_object_differ_by_their_walls_alone() {
 }
 
 /// Three simulated corners (the bundled scenario's probe, path and first estimates; each sphere
-/// at least 2 cm inside both walls) where the first search's least-squares fit of the walls
-/// without an object goes far off, and no grid fit around it explains the record. The robust
-/// fit of the walls (Cauchy weights) lets the grid find the sphere: its best fit explains the
-/// record, the run needs no second search, and it ends within 2 mm of the truth (measured 0.63,
-/// 0.21 and 0.04 mm) from a `grid` start. The best grid start that runs puts the sphere within
-/// 1 cm of the truth around the robust fit (measured 4.7, 0.04 and 0.03 mm), and more than 4 cm
-/// off around the least-squares fit (measured 357, 262 and 53 mm), though its own fit brings
-/// the walls back (measured 0.9 mm off on the first record): the cells were scored around the
-/// wrong walls.
+/// at least 2 cm inside both walls) where three unchecked Gauss–Newton steps, the fit of the
+/// walls without an object until this session, left the walls far off: no grid fit around them
+/// explained the record, and the best grid start that ran lay 53–357 mm from the truth. Fitted
+/// until they converge, by least squares or robustly, the walls let the grid find the sphere:
+/// both searches explain the record, and their best grid start lies within 1 cm of the truth
+/// (measured 4.7, 0.04 and 0.03 mm, the same for both fits). The run needs no second search and
+/// ends within 2 mm of the truth (measured 0.63, 0.21 and 0.04 mm) from a `grid` start.
 #[test]
-fn where_the_walls_fit_without_an_object_goes_astray_the_robust_fit_finds_the_sphere() {
+fn where_three_gauss_newton_steps_left_the_walls_astray_the_converged_fit_finds_the_sphere() {
     for (truth, seed, measured) in [
         ([-0.565, 0.235, 0.024, 0.170, 0.443, -0.054], 225.0, 0.63e-3),
         ([-0.243, 0.225, 0.026, 0.133, 0.476, 0.070], 605.0, 0.21e-3),
@@ -393,10 +398,10 @@ fn where_the_walls_fit_without_an_object_goes_astray_the_robust_fit_finds_the_sp
         };
         let least_squares = first_search(&scenario, &experiment, bank::Around::Fitted);
         let robust = first_search(&scenario, &experiment, bank::Around::FittedRobustly);
-        assert!(!least_squares.explained && robust.explained, "seed {seed}");
+        assert!(least_squares.explained && robust.explained, "seed {seed}");
         let (ls_off, robust_off) = (start_off(&least_squares), start_off(&robust));
         assert!(
-            ls_off > 4e-2 && robust_off < 1e-2,
+            ls_off < 1e-2 && robust_off < 1e-2,
             "seed {seed}: the best grid starts {ls_off} m (least squares) and {robust_off} m \
              (robust) off"
         );
@@ -415,13 +420,13 @@ fn where_the_walls_fit_without_an_object_goes_astray_the_robust_fit_finds_the_sp
 /// Two simulated corners where neither fit of the walls without an object, least squares or
 /// robust, lets a grid fit explain the record. The second search, holding the walls where the
 /// best filter found them and where the scenario puts them, ends within 2 mm of the truth
-/// (measured 0.36 and 1.35 mm), from a `regrid` start. A second run of one of them gives the
+/// (measured 0.36 and 1.34 mm), from a `regrid` start. A second run of one of them gives the
 /// same hypotheses and table, to the bit.
 #[test]
 fn where_no_fit_of_the_walls_explains_the_record_the_second_search_finds_the_sphere() {
     for (truth, seed, measured) in [
         ([-0.117, 0.245, 0.018, 0.206, 0.501, 0.013], 139.0, 0.36e-3),
-        ([-0.168, 0.282, 0.026, 0.220, 0.465, -0.017], 538.0, 1.35e-3),
+        ([-0.168, 0.282, 0.026, 0.220, 0.465, -0.017], 538.0, 1.34e-3),
     ] {
         let (scenario, experiment) = corner_record(truth, seed);
         let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
@@ -443,15 +448,15 @@ fn where_no_fit_of_the_walls_explains_the_record_the_second_search_finds_the_sph
     }
 }
 
-/// On a simulated corner that searches twice and whose search around the best filter's walls
-/// explains the record to its noise, the two second searches' fits are screened together: of
-/// the 14 `regrid` starts 4 run; every other one lies more than `SCREEN_NATS` behind the best fit
-/// of both or failed its fit (the 9 fits around the scenario's walls, which ran when each search
-/// was screened by its own best alone). The winner is the same filter either way: this record is
-/// one of those the bank gets wrong (13.2 mm off, measured with and without the shared screen).
+/// On a simulated corner that searches twice (the seed-139 record of the test above), of the 16
+/// `regrid` starts (8 at each place) 2 run; every other one lies more than `SCREEN_NATS` behind
+/// the best fit of its screen or failed its fit. (The seed-906 record this test used searched
+/// twice with three unchecked Gauss–Newton steps for the walls' fit; it now searches once.
+/// Whether the two places are screened together is checked on the screen itself, by
+/// `screening_two_searches_together_judges_each_fit_against_the_best_of_both`.)
 #[test]
-fn a_second_search_that_explains_the_record_screens_both_places_together() {
-    let (scenario, experiment) = corner_record([0.481, 0.339, 0.022, 0.213, 0.511, -0.015], 906.0);
+fn a_second_search_runs_only_the_starts_its_screen_keeps() {
+    let (scenario, experiment) = corner_record([-0.117, 0.245, 0.018, 0.206, 0.501, 0.013], 139.0);
     let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
     let search = output.search.as_ref().unwrap();
     let regrid: Vec<_> = search
@@ -460,7 +465,7 @@ fn a_second_search_that_explains_the_record_screens_both_places_together() {
         .filter(|h| h.origin == Origin::Regrid)
         .collect();
     let ran = regrid.iter().filter(|h| h.screened.is_none()).count();
-    assert_eq!((regrid.len(), ran), (14, 4));
+    assert_eq!((regrid.len(), ran), (16, 2));
     for h in regrid.iter().filter_map(|h| h.screened) {
         match h {
             Screened::Behind(deficit) => assert!(deficit > bank::SCREEN_NATS),
@@ -468,8 +473,9 @@ fn a_second_search_that_explains_the_record_screens_both_places_together() {
             other => panic!("{other:?}"),
         }
     }
+    // Measured: 0.360 mm.
     let error = final_error(&output);
-    assert!((error - 13.218e-3).abs() < 1e-5, "{error} m");
+    assert!(error < 2e-3, "{error} m");
 }
 
 #[test]
@@ -872,15 +878,15 @@ fn the_true_world_explains_its_record_and_one_two_millimetres_off_does_not() {
 
 /// Two filters that settle in one basin a few millimetres apart are one answer, not an
 /// ambiguity. On a noisier corner record (0.5 µA of noise, the filter told 1 µA) two grid
-/// hypotheses end 3.4 mm and 0.48 nats apart, each within the other's σ (about 2.6 mm a
-/// coordinate). The 3 mm rule alone called this record ambiguous (measured: 4 of 12 such noisy
-/// records); the centres' own uncertainty now decides ([`elocate::bank::elsewhere`]).
+/// hypotheses end 4.0 mm and 0.09 nats apart (measured), each within the other's σ. The 3 mm
+/// rule alone called such records ambiguous (measured: 4 of 12 noisy records); the centres' own
+/// uncertainty now decides ([`elocate::bank::elsewhere`]).
 #[test]
 fn two_filters_in_one_basin_a_few_millimetres_apart_are_not_ambiguous() {
     use elocate::bank;
     let overrides = [
         set("simulate.noise_sd", 5e-7),
-        set("simulate.seed", 3.0),
+        set("simulate.seed", 1.0),
         set("truth.initial.theta", -0.5),
         set("filter.measurement_sd", 1e-6),
     ];
@@ -901,7 +907,7 @@ fn two_filters_in_one_basin_a_few_millimetres_apart_are_not_ambiguous() {
     assert!(deficit < bank::AMBIGUITY_NATS, "{deficit} nats");
     assert!(!search.ambiguous);
     assert_eq!(search.runner_up, None);
-    // Measured: 1.12 mm.
+    // Measured: 1.00 mm.
     assert!(final_error(&output) < 2e-3, "{} m", final_error(&output));
 }
 
@@ -958,7 +964,7 @@ fn elsewhere_is_the_centres_mahalanobis_distance_beyond_three_millimetres() {
     // (d, θ, σ_d, σ_θ) of the best, of the other, and whether they are elsewhere.
     let (loose, tight) = ((2.6e-3, 0.022), (3e-4, 2.5e-3));
     let cases = [
-        // The noisy record's pair: 3.4 mm apart, each within the other's σ of about 2.6 mm.
+        // A pair 3.4 mm apart, each within the other's σ of about 2.6 mm (a noisy record's).
         ((0.1166, -2.1775, loose), (0.1193, -2.1600, loose), false),
         // The same pair, each known to 0.3 mm: elsewhere.
         ((0.1166, -2.1775, tight), (0.1193, -2.1600, tight), true),
