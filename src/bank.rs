@@ -459,7 +459,7 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     z: &SVector<f64, M>,
     inv_sd: &SVector<f64, M>,
     others: &[usize],
-) -> Option<(SVector<f64, M>, DMatrix<f64>)> {
+) -> RowTerms<M> {
     let residual = row_residual(system, x0, pose, z, inv_sd)?;
     let mut j = DMatrix::<f64>::zeros(M, others.len());
     for (c, &i) in others.iter().enumerate() {
@@ -702,44 +702,55 @@ impl<const M: usize> Grid<M> {
                     .map(|(k, z, weights)| row_residual(system, x, &poses[*k], z, weights))
                     .collect()
             };
-            let mut terms = terms_at(&far);
-            let mut residuals: Vec<Option<SVector<f64, M>>> =
+            // The normal equations at a point and its cost, made again only when a step is kept
+            // (a rejected step changes the damping alone).
+            let equations_at =
+                |far: &SVector<f64, N>,
+                 terms: &[RowTerms<M>],
+                 residuals: &[Option<SVector<f64, M>>]| {
+                    // Robustly: each row weighted by the Cauchy weight 1 / (1 + |r_k|²/c²), with
+                    // c² = ROBUST_SCALE × the median |r_k|² at this point, so that the rows an object
+                    // perturbs far beyond the rest weigh little (iteratively reweighted least
+                    // squares).
+                    let c2 = (around == Around::FittedRobustly).then(|| {
+                        let mut squares: Vec<f64> = terms
+                            .iter()
+                            .flatten()
+                            .map(|(r, _)| r.norm_squared())
+                            .collect();
+                        squares.sort_by(f64::total_cmp);
+                        let median = squares.get(squares.len() / 2).copied().unwrap_or(1.0);
+                        ROBUST_SCALE * median.max(f64::MIN_POSITIVE)
+                    });
+                    let mut a = DMatrix::<f64>::from_diagonal(&prior);
+                    let mut g = DVector::<f64>::from_iterator(
+                        k_others,
+                        others
+                            .iter()
+                            .map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
+                    );
+                    // (A least-squares row weighs exactly 1: its terms are the unweighted ones, to the bit.)
+                    for (r, j) in terms.iter().flatten() {
+                        let r = DVector::from_column_slice(r.as_slice());
+                        let w = c2.map_or(1.0, |c2| 1.0 / (1.0 + r.norm_squared() / c2));
+                        a += j.transpose() * j * w;
+                        g += j.transpose() * r * w;
+                    }
+                    let cost = walls_cost(far, base, base_sd, &others, residuals, c2);
+                    (c2, a, g, cost)
+                };
+            let terms = terms_at(&far);
+            let residuals: Vec<Option<SVector<f64, M>>> =
                 terms.iter().map(|t| t.as_ref().map(|(r, _)| *r)).collect();
+            let (mut c2, mut a, mut g, mut now) = equations_at(&far, &terms, &residuals);
             // Marquardt's damping: the diagonal of the normal equations times 1 + λ.
             let mut lambda = 0.0;
             for _ in 0..WALLS_FIT_TRIALS {
-                // Robustly: each row weighted by the Cauchy weight 1 / (1 + |r_k|²/c²), with
-                // c² = ROBUST_SCALE × the median |r_k|² at this step's start, so that the rows an
-                // object perturbs far beyond the rest weigh little (iteratively reweighted least
-                // squares).
-                let c2 = (around == Around::FittedRobustly).then(|| {
-                    let mut squares: Vec<f64> = terms
-                        .iter()
-                        .flatten()
-                        .map(|(r, _)| r.norm_squared())
-                        .collect();
-                    squares.sort_by(f64::total_cmp);
-                    let median = squares.get(squares.len() / 2).copied().unwrap_or(1.0);
-                    ROBUST_SCALE * median.max(f64::MIN_POSITIVE)
-                });
-                let mut a = DMatrix::<f64>::from_diagonal(&prior);
-                let mut g = DVector::<f64>::from_iterator(
-                    k_others,
-                    others
-                        .iter()
-                        .map(|&i| -(far[i] - base[i]) * base_sd[i].powi(-2)),
-                );
-                // (A least-squares row weighs exactly 1: its terms are the unweighted ones, to the bit.)
-                for (r, j) in terms.iter().flatten() {
-                    let r = DVector::from_column_slice(r.as_slice());
-                    let w = c2.map_or(1.0, |c2| 1.0 / (1.0 + r.norm_squared() / c2));
-                    a += j.transpose() * j * w;
-                    g += j.transpose() * r * w;
-                }
+                let mut damped = a.clone();
                 for c in 0..k_others {
-                    a[(c, c)] *= 1.0 + lambda;
+                    damped[(c, c)] *= 1.0 + lambda;
                 }
-                let Some(delta) = a.cholesky().map(|c| c.solve(&g)) else {
+                let Some(delta) = damped.cholesky().map(|c| c.solve(&g)) else {
                     break;
                 };
                 let mut trial = far;
@@ -750,17 +761,16 @@ impl<const M: usize> Grid<M> {
                 // The trial's cost needs its residuals only; its Jacobian, once it is kept and
                 // another step follows.
                 let trial_residuals = residuals_at(&trial);
-                let (now, rows_now) = walls_cost(&far, base, base_sd, &others, &residuals, c2);
                 let (then, rows_then) =
                     walls_cost(&trial, base, base_sd, &others, &trial_residuals, c2);
-                if then < now && rows_then >= rows_now {
+                let (cost_now, rows_now) = now;
+                if then < cost_now && rows_then >= rows_now {
                     far = trial;
-                    residuals = trial_residuals;
                     lambda = if lambda > 1e-3 { lambda / 10.0 } else { 0.0 };
-                    if now - then <= WALLS_FIT_TOLERANCE * now {
+                    if cost_now - then <= WALLS_FIT_TOLERANCE * cost_now {
                         break;
                     }
-                    terms = terms_at(&far);
+                    (c2, a, g, now) = equations_at(&far, &terms_at(&far), &trial_residuals);
                 } else {
                     lambda = if lambda == 0.0 { 1e-2 } else { lambda * 10.0 };
                     if lambda > WALLS_FIT_MAX_LAMBDA {
