@@ -247,7 +247,8 @@ impl SweepPlan {
 
 /// One row of the sweep table. Serialized, its fields give the table's columns in order:
 /// `run`, one per axis, `seed`, `data`, `final_<state>`…, `final_sd_<state>`…, `nis_mean`,
-/// `projections`, `runtime_s`, (cube) `a_over_side`, (truth) `position_error_final`,
+/// `projections`, `runtime_s`, `ambiguous`, `hypotheses`, `position_sd_final`, (cube)
+/// `a_over_side`, (truth) `position_error_final`,
 /// `position_error_mean`, `rmse_<state>`…, then `elocate_version`, `scenario_sha256`,
 /// `data_sha256` and `error`. A failed run's figures are empty cells.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -274,6 +275,8 @@ pub struct SweepRow {
     pub ambiguous: Option<bool>,
     /// Hypotheses the bank ran (0 with `search = "off"`).
     pub hypotheses: Option<usize>,
+    /// The final object centre's σ (m), as in `summary.json`.
+    pub position_sd_final: Option<f64>,
     /// Final a / side: the column exists (outer `Some`) for a cube only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub a_over_side: Option<Option<f64>>,
@@ -410,6 +413,7 @@ fn columns(
             "runtime_s",
             "ambiguous",
             "hypotheses",
+            "position_sd_final",
         ]
         .map(String::from),
     );
@@ -498,6 +502,7 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
                 runtime_s: None,
                 ambiguous: None,
                 hypotheses: None,
+                position_sd_final: None,
                 a_over_side: cube.then_some(None),
                 truth: with_truth.then(|| TruthCells {
                     position_error_final: None,
@@ -533,6 +538,7 @@ pub fn execute(plan: &SweepPlan, progress: bool) -> SweepTable {
                     row.nis_mean = Some(s.nis_mean);
                     row.projections = Some(s.projections);
                     row.runtime_s = Some(s.runtime_s);
+                    row.position_sd_final = s.position_sd_final;
                     if cube {
                         row.a_over_side = Some(s.a_over_side);
                     }
@@ -620,6 +626,7 @@ mod tests {
             runtime_s: None,
             ambiguous: Some(true),
             hypotheses: Some(8),
+            position_sd_final: Some(0.0125),
             a_over_side: Some(None),
             truth: Some(TruthCells {
                 position_error_final: None,
@@ -654,6 +661,7 @@ mod tests {
         assert_eq!(cell("a_over_side"), "");
         assert_eq!(cell("ambiguous"), "true");
         assert_eq!(cell("hypotheses"), "8");
+        assert_eq!(cell("position_sd_final"), "0.0125");
         assert_eq!(cell("refined_final_d"), "0.2");
         assert_eq!(cell("crlb_position"), "0.00003");
         assert_eq!(cell("refined_position_error_final"), "");

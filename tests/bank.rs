@@ -159,6 +159,58 @@ fn corner_record(truth: [f64; 6], seed: f64) -> (Scenario, Experiment) {
     (scenario, experiment)
 }
 
+/// A sphere of 17 mm, 32 cm from the start and beside wall y, 9 cm from the probe's path at its
+/// nearest, is barely seen by the record: the filter ends 0.4 m from it (with its radius shrunk
+/// to 1 mm), and says so by its own σ. Its final centre's σ exceeds its radius, and the run
+/// warns that the record does not place the object. (Measured: the 21 of 131 simulated corners
+/// of the README's bank section that end beyond 50 mm all have σ > a; none within 5 mm has.)
+#[test]
+fn a_sphere_the_record_barely_sees_is_reported_as_not_placed() {
+    let truth = [
+        0.6909170169065834,
+        0.31861945011517095,
+        0.016783035545692722,
+        0.2752994944296923,
+        0.4133245069748923,
+        -0.009245295805415027,
+    ];
+    let (scenario, experiment) = corner_record(truth, 7030.0);
+    let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
+    let summary = elocate::output::summary::run_summary(&output, 0.0);
+    let error = final_error(&output);
+    let sd = summary.filter.position_sd_final.unwrap();
+    let radius = summary.filter.final_state[5];
+    assert!(error > 0.05, "{error}");
+    assert!(sd > radius && sd > 0.1, "σ {sd}, a {radius}");
+    let warned: Vec<&String> = summary
+        .warnings
+        .iter()
+        .filter(|w| w.contains("does not place the object"))
+        .collect();
+    assert_eq!(warned.len(), 1, "{:?}", summary.warnings);
+    assert!(warned[0].starts_with("filter: "), "{}", warned[0]);
+    assert_eq!(
+        summary.json["warnings"].as_array().unwrap().len(),
+        summary.warnings.len()
+    );
+
+    // The bundled corner's sphere is placed: σ well below its radius, no such warning.
+    let (scenario, experiment) = (
+        load("scenarios/corner.toml", &[]),
+        simulated("scenarios/corner.toml"),
+    );
+    let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
+    let summary = elocate::output::summary::run_summary(&output, 0.0);
+    let sd = summary.filter.position_sd_final.unwrap();
+    assert!(sd < 0.2 * summary.filter.final_state[5], "{sd}");
+    assert!(
+        summary
+            .warnings
+            .iter()
+            .all(|w| !w.contains("does not place"))
+    );
+}
+
 /// What a corner record's first search needs: the system, the first estimate and its σ, 1/σ of
 /// the receivers, the scenario's given starts (its initial and their mirror image) and the grid.
 struct FirstSearchInputs {

@@ -60,6 +60,7 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
             "partial_rows",
             "position_error_final",
             "position_error_mean",
+            "position_sd_final",
             "projections",
             "provenance",
             "rmse",
@@ -87,6 +88,25 @@ fn estimates_and_summary_have_exactly_the_specified_names() {
         );
     }
     assert!(summary["position_error_final"].as_f64().unwrap() < 1e-3);
+    // The centre's σ is √ of the trace of J P Jᵀ, J = ∂(d cos θ, d sin θ)/∂(d, θ): the trace is
+    // var d + d² var θ in closed form (cov(d, θ) cancels), from `final` and `final_sd` alone.
+    let (d, sd_d, sd_theta) = (
+        summary["final"]["d"].as_f64().unwrap(),
+        summary["final_sd"]["d"].as_f64().unwrap(),
+        summary["final_sd"]["theta"].as_f64().unwrap(),
+    );
+    let sd = summary["position_sd_final"].as_f64().unwrap();
+    let closed_form = (sd_d * sd_d + d * d * sd_theta * sd_theta).sqrt();
+    assert!(
+        (sd - closed_form).abs() <= 1e-12 * closed_form,
+        "{sd} {closed_form}"
+    );
+    // A sphere the record places (3.0 mm against a = 30 mm): no warning says otherwise.
+    assert!(
+        sd < 5e-3 && sd < summary["final"]["a"].as_f64().unwrap(),
+        "{sd}"
+    );
+    assert!(summary.get("warnings").is_none(), "{summary}");
 }
 
 fn sha256_hex(path: &std::path::Path) -> String {

@@ -1,5 +1,5 @@
 //! `summary.json` (SPEC §5): `scene`, `steps`, `final`, `final_sd`, `nis_mean`, `projections`,
-//! `runtime_s`, `steps_per_second`, and with truth `final_error`, `rmse`,
+//! `runtime_s`, `steps_per_second`, `position_sd_final`, and with truth `final_error`, `rmse`,
 //! `position_error_final`, `position_error_mean`; a cube adds `a_over_side`.
 
 use super::drawing::chi_square_95;
@@ -21,6 +21,9 @@ pub struct Summary {
     pub final_state: Vec<f64>,
     /// Final standard deviations.
     pub final_sd: Vec<f64>,
+    /// The final object centre's σ (m): √ of the trace of its first-order covariance, the
+    /// estimate's own counterpart of the Cramér–Rao bound's `position` (`None` for no rows).
+    pub position_sd_final: Option<f64>,
     /// Mean NIS over the rows with a measurement (0 if none).
     pub nis_mean: f64,
     /// Projections onto the physical domain.
@@ -311,6 +314,10 @@ impl SummaryBuilder {
             names: output.state_names.to_vec(),
             steps: self.rows,
             final_sd: last.map_or_else(Vec::new, |r| r.sd[..n].to_vec()),
+            position_sd_final: last.map(|r| {
+                let [var_x, var_y, _] = r.center_covariance;
+                (var_x + var_y).max(0.0).sqrt()
+            }),
             a_over_side: output
                 .side
                 .zip(last)
@@ -374,6 +381,9 @@ impl Summary {
         object.insert("steps".into(), json!(self.steps));
         object.insert("final".into(), self.table(&self.final_state));
         object.insert("final_sd".into(), self.table(&self.final_sd));
+        if let Some(sd) = self.position_sd_final {
+            object.insert("position_sd_final".into(), json!(sd));
+        }
         object.insert("nis_mean".into(), json!(self.nis_mean));
         object.insert("projections".into(), json!(self.projections));
         object.insert("runtime_s".into(), json!(self.runtime_s));
@@ -446,6 +456,11 @@ pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) 
         .map(|(_, s)| s)
         .expect("a run has the filter's table");
     let mut warnings = filter.consistency.warnings(Estimator::Filter, m, n);
+    warnings.extend(undetermined_warning(
+        output.scene,
+        Estimator::Filter,
+        &filter,
+    ));
     let mut json = filter.to_json();
     let mut others = Vec::new();
     let Some(object) = json.as_object_mut() else {
@@ -459,6 +474,7 @@ pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) 
     let states = |values: &[f64]| filter.table(values);
     for (estimator, summary) in summaries {
         warnings.extend(summary.consistency.warnings(estimator, m, n));
+        warnings.extend(undetermined_warning(output.scene, estimator, &summary));
         let mut block = summary.to_json();
         if let (Some(block), Estimator::Refinement, Some(fit)) =
             (block.as_object_mut(), estimator, output.refinement.as_ref())
@@ -588,6 +604,27 @@ pub fn run_summary_of(output: &RunOutput, summaries: Vec<(Estimator, Summary)>) 
         filter,
         others,
     }
+}
+
+/// The warning for an estimate table whose final object centre is uncertain by more than the
+/// object's own radius, σ_c = `position_sd_final` > a: the record does not place the object
+/// (a sphere too small or too far from the path to be seen above the noise), whatever the
+/// estimate says.
+pub fn undetermined_warning(
+    scene: &Scene,
+    estimator: Estimator,
+    summary: &Summary,
+) -> Option<String> {
+    let sd = summary.position_sd_final?;
+    let radius = *summary.final_state.get(scene.object + 2)?;
+    (sd > radius).then(|| {
+        format!(
+            "{}: the record does not place the object: its final centre is uncertain by σ = {:.1} mm (position_sd_final), more than its radius a = {:.1} mm, so the estimate is not established; a pass closer to the object, or a longer one, determines it",
+            estimator.label(),
+            sd * 1e3,
+            radius * 1e3
+        )
+    })
 }
 
 /// Why the result is ambiguous, in words, if it is.
