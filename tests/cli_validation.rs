@@ -374,6 +374,33 @@ fn an_initial_sensor_outside_the_walls_is_an_error() {
     assert_simulate_error(&path, "scenario.toml:8:", "the sensor is outside the walls");
 }
 
+/// The bundled corner with its true sphere moved to (0.27, 0.14) in the corner frame: 20 mm from
+/// wall y (dy = 0.16 m) with a radius of 30.5 mm, so it crosses the wall. `simulate` refuses it,
+/// naming the line of `truth.initial`.
+#[test]
+fn a_true_sphere_that_crosses_a_wall_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scenario.toml");
+    let text = std::fs::read_to_string(repo("scenarios/corner.toml")).unwrap();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("initial = { dx = 0.45"))
+        .unwrap()
+        + 1;
+    let (d, theta) = (0.27f64.hypot(0.14), 0.14f64.atan2(0.27));
+    let moved = text.replace(
+        "d = 0.28160255680657, theta = 0.28805544705062586",
+        &format!("d = {d}, theta = {theta}"),
+    );
+    assert_ne!(moved, text);
+    std::fs::write(&path, moved).unwrap();
+    assert_simulate_error(
+        &path,
+        &format!("scenario.toml:{line}:"),
+        "the sphere crosses a wall: its centre lies 180.0 mm from wall x and 20.0 mm from wall y, and its radius is 30.5 mm",
+    );
+}
+
 #[test]
 fn cube_rules() {
     assert_scenario_error(

@@ -716,7 +716,9 @@ impl Validator<'_> {
     }
 
     /// The physical rules for an initial or true state: d > 0, a > 0, the sphere clear of every
-    /// electrode, and (corner) every electrode at least its radius inside both walls. With
+    /// electrode, and (corner) every electrode at least its radius inside both walls. A true
+    /// state's sphere must also lie wholly inside both walls (the model has no images of the
+    /// sphere in them, and `simulate` would make currents of a world that cannot be). With
     /// `domain` (the filter's initial estimate) the sphere must also lie in the filter's domain,
     /// |c − p_i| ≥ a + r_i + 1 mm ([`domain::min_electrode_distance`]), the rule the filter
     /// projects onto; a true state need only not overlap an electrode.
@@ -770,6 +772,16 @@ impl Validator<'_> {
                         corner.dx, corner.dy, corner.theta_c
                     ));
                 }
+            }
+            let c = corner.to_corner_frame(&sphere.center);
+            let (to_x, to_y) = (corner.dx - c.x, corner.dy - c.y);
+            if !domain && (to_x <= a || to_y <= a) {
+                return Err(format!(
+                    "the sphere crosses a wall: its centre lies {:.1} mm from wall x and {:.1} mm from wall y, and its radius is {:.1} mm; a true sphere must lie wholly inside both walls",
+                    to_x * 1e3,
+                    to_y * 1e3,
+                    a * 1e3
+                ));
             }
         }
         Ok(())
