@@ -982,7 +982,14 @@ pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             for (c, &i) in others.iter().enumerate() {
                 x[i] += u[1 + c];
             }
-            match refine::fit_bounded(system, &record, &x, CELL_ITERATIONS, spread.radius_range.1) {
+            match refine::fit_bounded(
+                system,
+                &record,
+                &x,
+                CELL_ITERATIONS,
+                spread.radius_range.1,
+                refine::Differences::Forward,
+            ) {
                 Ok(fit) => Fitted {
                     start: Start::from_fit(system, &fit, origin),
                     fit: Some((fit.cost, fit.rows)),
@@ -1042,6 +1049,7 @@ pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             &x0,
             POLISH_ITERATIONS,
             spread.radius_range.1,
+            refine::Differences::Forward,
         )
         .ok()?;
         let (chi2, cells) = refine::residual_cost(system, &record, &fit.x0)?;

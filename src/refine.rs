@@ -174,10 +174,28 @@ impl<const N: usize> Steps<N> {
     }
 }
 
-/// ∂h(transport(x0, pose))/∂x0 by central differences, rows whitened by 1/σ, given the steps of
+/// How a fit's Jacobian is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Differences {
+    /// Central differences: two evaluations of h a state, an error of the order of the step
+    /// squared. The refinement's, whose Fisher information is the fit's covariance and the
+    /// Cramér–Rao bound.
+    Central,
+    /// Forward differences from h at the state, which the residual needs anyway: one
+    /// evaluation a state, a relative error of the order of the step over the object's
+    /// distance (10⁻⁶ to 10⁻⁵). For fits that the Jacobian only steers: the bank's fits of its
+    /// grid cells, whose covariance only sets a start's σ (three times over; on the sphere
+    /// fixture's record, 8 iterations end within 0.005 σ of the central fit's, their variances
+    /// within 3.2 × 10⁻⁴, `tests/refine.rs`).
+    Forward,
+}
+
+/// ∂h(transport(x0, pose))/∂x0 by central differences, or by forward differences from `center`
+/// (h there) when it is given, rows whitened by 1/σ, given the steps of
 /// x0, the state `x` = transport(x0, pose) and the background of h there. The object is moved as a sphere in x's sensor frame (its centres at the first row
 /// mapped through the pose), beside that background; the other states (the walls) are moved
 /// through [`StaticWorld::transport`] with the object left where it is.
+#[allow(clippy::too_many_arguments)]
 fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     x0: &SVector<f64, N>,
@@ -186,6 +204,7 @@ fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     x: &SVector<f64, N>,
     inv_sd: &SVector<f64, M>,
     background: &Background<M>,
+    center: Option<&SVector<f64, M>>,
 ) -> Option<SMatrix<f64, M, N>> {
     let o = system.object_offset();
     let to_sensor = crate::model::trig::rotation(-pose.heading);
@@ -200,43 +219,44 @@ fn jacobian_beside<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     let mut j = SMatrix::<f64, M, N>::zeros();
     for i in 0..N {
         let h = steps.step[i];
-        let (zp, zm) = if i == o || i == o + 1 {
-            let k = 2 * (i - o);
-            (
-                system.observe_sphere_beside(background, x, &sphere_at(&steps.moved[k], a))?,
-                system.observe_sphere_beside(background, x, &sphere_at(&steps.moved[k + 1], a))?,
-            )
-        } else if i == o + 2 {
-            let (mut plus, mut minus) = (sphere, sphere);
-            plus.radius += h;
-            minus.radius -= h;
-            (
-                system.observe_sphere_beside(background, x, &plus)?,
-                system.observe_sphere_beside(background, x, &minus)?,
-            )
-        } else {
-            let (mut plus, mut minus) = (*x0, *x0);
-            plus[i] += h;
-            minus[i] -= h;
-            // The contrast belongs to the object (the background stays); the walls do not.
-            if system.contrast_index() == Some(i) {
-                let (mut xp, mut xm) = (*x, *x);
-                xp[i] = plus[i];
-                xm[i] = minus[i];
-                (
-                    system.observe_sphere_beside(background, &xp, &sphere)?,
-                    system.observe_sphere_beside(background, &xm, &sphere)?,
-                )
+        // h at x0 moved by `sign` steps along state i.
+        let moved = |sign: f64| -> Option<SVector<f64, M>> {
+            if i == o || i == o + 1 {
+                let k = 2 * (i - o) + usize::from(sign < 0.0);
+                system.observe_sphere_beside(background, x, &sphere_at(&steps.moved[k], a))
+            } else if i == o + 2 {
+                let mut moved = sphere;
+                moved.radius += sign * h;
+                system.observe_sphere_beside(background, x, &moved)
             } else {
-                let xp = system.transport_others(&plus, x, pose);
-                let xm = system.transport_others(&minus, x, pose);
-                (
-                    system.observe_amid(&foreground, &xp, &sphere)?,
-                    system.observe_amid(&foreground, &xm, &sphere)?,
-                )
+                let mut shifted = *x0;
+                shifted[i] += sign * h;
+                // The contrast belongs to the object (the background stays); the walls do not.
+                if system.contrast_index() == Some(i) {
+                    let mut xs = *x;
+                    xs[i] = shifted[i];
+                    system.observe_sphere_beside(background, &xs, &sphere)
+                } else {
+                    let xs = system.transport_others(&shifted, x, pose);
+                    system.observe_amid(&foreground, &xs, &sphere)
+                }
             }
         };
-        j.set_column(i, &((zp - zm).component_mul(inv_sd) / (2.0 * h)));
+        let column = match center {
+            // An angle steps away from zero, so that the Jacobian of a mirror image (θ → −θ)
+            // is the mirror of the Jacobian, as with central differences: on an axial probe the
+            // fits from mirror images stay mirror images.
+            Some(zc) => {
+                let sign = if system.is_angle(i) && x0[i] < 0.0 {
+                    -1.0
+                } else {
+                    1.0
+                };
+                (moved(sign)? - zc).component_mul(inv_sd) / (sign * h)
+            }
+            None => (moved(1.0)? - moved(-1.0)?).component_mul(inv_sd) / (2.0 * h),
+        };
+        j.set_column(i, &column);
     }
     Some(j)
 }
@@ -270,13 +290,15 @@ fn cost<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     partial.into_iter().sum()
 }
 
-/// The normal equations at x0: A = Σ JᵀJ (the Fisher information), g = Σ Jᵀr and Σ |r|².
+/// The normal equations at x0: A = Σ JᵀJ (the Fisher information), g = Σ Jᵀr and Σ |r|², the
+/// Jacobian made by `differences`.
 #[allow(clippy::type_complexity)]
 fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
     rows: &[Row<M>],
     x0: &SVector<f64, N>,
+    differences: Differences,
 ) -> Result<(SMatrix<f64, N, N>, SVector<f64, N>, f64, usize), usize> {
     type Sums<const N: usize> = (SMatrix<f64, N, N>, SVector<f64, N>, f64);
     let steps = Steps::of(system, x0);
@@ -290,7 +312,8 @@ fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>
                 let pose = &record.poses[*k];
                 let (zc, background, x) = predicted_with_background(system, x0, pose).ok_or(*k)?;
                 let r = (z - zc).component_mul(weights);
-                let j = jacobian_beside(system, x0, &steps, pose, &x, weights, &background)
+                let center = (differences == Differences::Forward).then_some(&zc);
+                let j = jacobian_beside(system, x0, &steps, pose, &x, weights, &background, center)
                     .ok_or(*k)?;
                 a += j.transpose() * j;
                 g += j.transpose() * r;
@@ -326,7 +349,7 @@ pub fn fisher_information<const N: usize, const M: usize, S: StaticWorld<N, M> +
         let pose = &record.poses[k];
         let x = system.transport(x0, pose);
         let background = system.background(&x);
-        let j = jacobian_beside(system, x0, &steps, pose, &x, &weights, &background)
+        let j = jacobian_beside(system, x0, &steps, pose, &x, &weights, &background, None)
             .ok_or(RefineError::SeedOutsideDomain(k))?;
         a += j.transpose() * j;
         rows += 1;
@@ -379,19 +402,28 @@ pub fn fit_within<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     seed: &SVector<f64, N>,
     max_iterations: usize,
 ) -> Result<Fit<N>, RefineError> {
-    fit_bounded(system, record, seed, max_iterations, f64::INFINITY)
+    fit_bounded(
+        system,
+        record,
+        seed,
+        max_iterations,
+        f64::INFINITY,
+        Differences::Central,
+    )
 }
 
 /// [`fit_within`], given up ([`RefineError::BeyondRadius`]) as soon as an accepted step takes
 /// the sphere's radius beyond `largest_radius`, or when the fit ends there (a seed beyond it
-/// that no step brought back): the bank's fits of its grid cells, which keep only fits within
-/// the radii they search. Until then it takes the same steps as [`fit_within`].
+/// that no step brought back), its Jacobian made by `differences`: the bank's fits of its grid
+/// cells, which keep only fits within the radii they search. Until then, with central
+/// differences, it takes the same steps as [`fit_within`].
 pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
     record: &Record<'_, M>,
     seed: &SVector<f64, N>,
     max_iterations: usize,
     largest_radius: f64,
+    differences: Differences,
 ) -> Result<Fit<N>, RefineError> {
     let measured: Vec<Row<M>> = record.measured().collect();
     let mut x = *seed;
@@ -400,7 +432,7 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let radius = system.object_offset() + 2;
     let mut shrink = 0;
     let (mut a, mut g, mut current, rows) = loop {
-        match normal_equations(system, record, &measured, &x) {
+        match normal_equations(system, record, &measured, &x, differences) {
             Ok(equations) => break equations,
             Err(row) if shrink >= 12 => return Err(RefineError::SeedOutsideDomain(row)),
             Err(_) => {
@@ -459,7 +491,7 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
                 if let Some(e) = beyond(&x) {
                     return Err(e);
                 }
-                (a, g, current, _) = normal_equations(system, record, &measured, &x)
+                (a, g, current, _) = normal_equations(system, record, &measured, &x, differences)
                     .map_err(RefineError::SeedOutsideDomain)?;
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;

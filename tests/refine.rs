@@ -335,10 +335,11 @@ fn sweep_refine_adds_the_refined_columns_and_the_bound() {
 }
 
 /// The bank's bounded fit takes the fit's own steps while the radius stays within its bound
-/// (the same bits as `fit_within`), and gives up at the first step beyond it.
+/// (the same bits as `fit_within`, with central differences), and gives up at the first step
+/// beyond it. With forward differences (the bank's cells) it takes nearly the same steps.
 #[test]
 fn a_bounded_fit_is_the_fit_until_its_radius_leaves_the_bound() {
-    use elocate::refine::{self, Record, RefineError};
+    use elocate::refine::{self, Differences, Record, RefineError};
     use elocate::scene::SphereSystem;
     use elocate::world::dead_reckon;
     use nalgebra::SVector;
@@ -357,14 +358,29 @@ fn a_bounded_fit_is_the_fit_until_its_radius_leaves_the_bound() {
     // From a seed 2 cm off and a radius 1 cm too small (the truth: 0.257 m, 0.294 rad, 3.05 cm).
     let seed = SVector::<f64, 3>::new(0.24, 0.32, 0.02);
     let free = refine::fit_within(&system, &record, &seed, 8).unwrap();
-    let bounded = refine::fit_bounded(&system, &record, &seed, 8, 0.1).unwrap();
+    let bounded =
+        refine::fit_bounded(&system, &record, &seed, 8, 0.1, Differences::Central).unwrap();
     assert_eq!(free.x0, bounded.x0);
     assert_eq!(free.cost.to_bits(), bounded.cost.to_bits());
     assert_eq!(free.iterations, bounded.iterations);
     // In 8 iterations the fit grows the radius from 2 cm towards 3.05 cm (measured: 2.62 cm);
     // a bound of 2.2 cm stops it.
     assert!(free.x0[2] > 0.024, "fitted radius {}", free.x0[2]);
-    match refine::fit_bounded(&system, &record, &seed, 8, 0.022) {
+    let forward =
+        refine::fit_bounded(&system, &record, &seed, 8, 0.1, Differences::Forward).unwrap();
+    // Measured after the 8 iterations: the forward fit lies within 0.005 σ of the central one
+    // in every state (1.1e-7 m, 2.0e-6 rad, 3.1e-7 m), its cost 1.4e-4 above (neither has
+    // converged), its variances within 3.2e-4 of the central ones.
+    let relative = |a: f64, b: f64| (a - b).abs() / b.abs();
+    for i in 0..3 {
+        let sd = free.covariance[(i, i)].sqrt();
+        let moved = (forward.x0[i] - free.x0[i]).abs();
+        assert!(moved < 0.01 * sd, "state {i}: moved {moved}, σ {sd}");
+        let variance = relative(forward.covariance[(i, i)], free.covariance[(i, i)]);
+        assert!(variance < 1e-3, "state {i}: variance {variance}");
+    }
+    assert!(relative(forward.cost, free.cost) < 5e-4);
+    match refine::fit_bounded(&system, &record, &seed, 8, 0.022, Differences::Central) {
         Err(RefineError::BeyondRadius { radius, largest }) => {
             assert!(
                 radius > 0.022 && largest == 0.022,
