@@ -11,9 +11,10 @@
 //! noise (a χ² test over up to [`GOODNESS_ROWS`] rows, [`explains`]). The filters then run side by side
 //! over the record; a hypothesis that falls [`PRUNE_NATS`] behind the best, or that has
 //! converged onto a better one, is dropped. In a scene with other states (a corner's walls), the
-//! first search ([`first_search`]) is made around their least-squares fit without an object,
-//! and around their robust fit when no fit of that search explains the record (the object's
-//! rows may have pulled the least-squares one off). When no grid fit explains the record, the caller
+//! first search ([`first_search`]) is made around their fit without an object: the robust fit
+//! where it lies far from the least-squares one (the object has pulled that one off), the
+//! least-squares fit otherwise, and around the other fit when no fit of the first search
+//! explains the record. When no grid fit explains the record, the caller
 //! searches again with the other states (a corner's walls) held where a filter or the scenario
 //! puts them ([`Around::Held`]); when a fit of either of those searches explains the record,
 //! their fits are screened together, each against the best of both ([`screen_together`]).
@@ -71,6 +72,11 @@ pub const DISTINCT_FITS: f64 = 1e-2;
 /// rows' |r_k|² (c twice the median residual's norm), so that rows near the median weigh about
 /// 0.8 and a row an object perturbs ten times more than the median weighs about 0.04.
 pub const ROBUST_SCALE: f64 = 4.0;
+/// The first search's least-squares and robust fits of the other states without an object
+/// ([`Around::Fitted`], [`Around::FittedRobustly`]) lying farther apart than this fraction of the
+/// probe's length in some wall say that the object's rows have pulled the least-squares fit:
+/// the robust one is then searched first.
+pub const PULLED_WALLS: f64 = 0.25;
 
 /// Most steps the fit of the other states without an object tries ([`Grid::fit_without_object`]).
 /// On five simulated corners of the README's bank section a fit tried 8 to 17.
@@ -791,6 +797,33 @@ pub struct WithoutObject<const N: usize> {
     pub around: Around,
 }
 
+impl<const N: usize> WithoutObject<N> {
+    /// How far its other states that are not angles (a corner's walls, in metres) lie from
+    /// `other`'s: the largest difference of one state (0 without such states).
+    pub fn distance_to<const M: usize, S: StaticWorld<N, M>>(
+        &self,
+        system: &S,
+        other: &Self,
+    ) -> f64 {
+        other_states(system)
+            .into_iter()
+            .filter(|&i| !system.is_angle(i))
+            .map(|i| (self.x[i] - other.x[i]).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether its other states that are not angles lie farther than `tolerance` from `other`'s
+    /// in some state ([`WithoutObject::distance_to`]).
+    pub fn differs_from<const M: usize, S: StaticWorld<N, M>>(
+        &self,
+        system: &S,
+        other: &Self,
+        tolerance: f64,
+    ) -> bool {
+        self.distance_to(system, other) > tolerance
+    }
+}
+
 /// [`starts`] on a grid already made around `base`'s other states ([`Grid::new`]), around the
 /// world without an object `far_world` ([`Grid::fit_without_object`] on that grid).
 #[allow(clippy::too_many_arguments)]
@@ -1080,15 +1113,19 @@ pub struct FirstSearch<const N: usize> {
     pub searched: Vec<Around>,
 }
 
-/// The first search ([`starts_on`]) on `grid` (the given starts alone without one): around the
-/// other states fitted without an object by least squares ([`Around::Fitted`]), and, only when
-/// no fit of that search explains the record, around their robust fit
-/// ([`Around::FittedRobustly`]). The robust search is kept when it explains the record, the
-/// least-squares one otherwise. The least-squares fit runs alone, on every core, and a record
-/// it explains never makes the robust fit: on 131 simulated corners of the README's bank
-/// section every final error was the same to 1 nm as when the two fits ran side by side and
-/// the robust one was searched first where they lay more than a quarter of the probe's length
-/// apart. A scene with no other states has one search.
+/// The first search ([`starts_on`]) on `grid` (the given starts alone without one), around the
+/// other states fitted without an object by least squares and robustly ([`Around::Fitted`],
+/// [`Around::FittedRobustly`], the two fits made side by side). Where the two fits agree, the
+/// least-squares one is searched, and the robust one only when no fit of the first explains the
+/// record. Where they lie more than [`PULLED_WALLS`] of the probe's length apart in some wall,
+/// the object's rows have pulled the least-squares fit off: the robust one is searched first,
+/// and the least-squares one only when no fit of the robust search explains the record. The
+/// first search that explains the record is kept, and the least-squares one when neither does.
+/// The order spared a search when each fit was three Gauss–Newton steps: on 110 simulated corners
+/// the robust search then explained every record the least-squares one explained, and 45 more.
+/// With the fits run until they converge, the first search was made once on each of 71 simulated
+/// corners of the README's bank section (a build that reported it). A scene with no other
+/// states has one search.
 #[allow(clippy::too_many_arguments)]
 pub fn first_search<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
@@ -1112,21 +1149,38 @@ pub fn first_search<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>
             system, grid, far_world, inv_sd, base_sd, spread, given, size,
         )
     };
-    let least_squares = search(&fit(Around::Fitted));
-    if least_squares.explained || other_states(system).is_empty() {
+    if other_states(system).is_empty() {
         return FirstSearch {
-            starts: least_squares,
+            starts: search(&fit(Around::Fitted)),
             searched: vec![Around::Fitted],
         };
     }
-    let robust = search(&fit(Around::FittedRobustly));
+    let (least_squares, robust) =
+        rayon::join(|| fit(Around::Fitted), || fit(Around::FittedRobustly));
+    let pulled = robust.differs_from(system, &least_squares, PULLED_WALLS * spread.probe_length);
+    let (first, then) = if pulled {
+        (&robust, &least_squares)
+    } else {
+        (&least_squares, &robust)
+    };
+    let searched = search(first);
+    if searched.explained {
+        return FirstSearch {
+            starts: searched,
+            searched: vec![first.around],
+        };
+    }
+    let again = search(then);
+    let order = vec![first.around, then.around];
+    // The robust search when it explains the record, the least-squares one otherwise.
+    let starts = if pulled || again.explained {
+        again
+    } else {
+        searched
+    };
     FirstSearch {
-        starts: if robust.explained {
-            robust
-        } else {
-            least_squares
-        },
-        searched: vec![Around::Fitted, Around::FittedRobustly],
+        starts,
+        searched: order,
     }
 }
 

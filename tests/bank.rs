@@ -287,10 +287,17 @@ fn first_search(
     )
 }
 
-/// The run's first search of a corner record (`bank::first_search`).
-fn run_first_search(scenario: &Scenario, experiment: &Experiment) -> bank::FirstSearch<6> {
+/// The run's first search of a corner record (`bank::first_search`), and how far apart (m) its
+/// least-squares and robust fits of the walls without an object lie (`distance_to`: the larger
+/// of |Δdx| and |Δdy|).
+fn run_first_search(scenario: &Scenario, experiment: &Experiment) -> (bank::FirstSearch<6>, f64) {
     let inputs = first_search_inputs(scenario, experiment);
-    bank::first_search(
+    let grid = inputs.grid.as_ref().expect("a grid");
+    let fit =
+        |around| grid.fit_without_object(&inputs.system, &inputs.base, &inputs.base_sd, around);
+    let (least_squares, robust) = (fit(bank::Around::Fitted), fit(bank::Around::FittedRobustly));
+    let apart = robust.distance_to(&inputs.system, &least_squares);
+    let search = bank::first_search(
         &inputs.system,
         inputs.grid.as_ref(),
         &inputs.inv_sd,
@@ -299,40 +306,85 @@ fn run_first_search(scenario: &Scenario, experiment: &Experiment) -> bank::First
         &inputs.spread,
         &inputs.given,
         8,
-    )
+    );
+    (search, apart)
 }
 
-/// The first search is made around the least-squares fit of the walls without an object, and
-/// around their robust fit only when no fit of that search explains the record; the search
-/// kept is the robust one if it explains the record, the least-squares one otherwise:
-/// - the bundled corner, the three records of the next test and the seed-906 record of the
-///   second-search test below: the least-squares search explains each alone, and the robust
-///   fit is never made (with three unchecked Gauss–Newton steps only the robust search
-///   explained the three);
-/// - the two records of the second-search test: neither search explains them, so both are made
-///   and the least-squares one is kept.
+/// The first search begins around the least-squares fit of the walls without an object where
+/// the robust fit lies within `PULLED_WALLS` of the probe's length of it (ℓ = 0.219 m here, so
+/// 5.5 cm), and around the robust fit first where it lies farther (the comparison is checked in
+/// closed form below). The search kept is the first that explains the record, the least-squares
+/// one where neither does. Since the two fits run until they converge
+/// (`bank::Grid::fit_without_object`), they lie within that distance on every record here, so the
+/// least-squares search comes first on all of them:
+/// - the bundled corner, and the three records of the next test and the seed-906 record of the
+///   second-search test below (0.0–4.5 cm apart, measured): it explains the record alone. With
+///   three unchecked Gauss–Newton steps the three lay 9.8–11.6 cm apart, and only the robust
+///   search explained them;
+/// - the two records of the second-search test (3.9 and 0.6 cm apart, measured): neither search
+///   explains them, so both run and the least-squares one is kept.
 #[test]
-fn the_first_search_is_made_around_the_robust_fit_only_where_the_least_squares_one_explains_nothing()
- {
+fn the_first_search_begins_around_the_least_squares_fit_where_the_two_fits_of_the_walls_agree() {
     use bank::Around::{Fitted, FittedRobustly};
     let scenario = load("scenarios/corner.toml", &[]);
     let experiment = simulated("scenarios/corner.toml");
-    let search = run_first_search(&scenario, &experiment);
+    let (search, apart) = run_first_search(&scenario, &experiment);
+    let tolerance = bank::PULLED_WALLS * elocate::run::spread(&scenario).probe_length;
+    assert!((tolerance - 0.0547).abs() < 1e-4, "{tolerance}");
+    assert!(
+        (apart - 0.0422).abs() < 2e-3,
+        "bundled corner: {apart} m apart"
+    );
     assert_eq!(search.searched, vec![Fitted]);
     assert!(search.starts.explained);
     assert_eq!(search.starts, first_search(&scenario, &experiment, Fitted));
 
+    // The order searched; the last search is the one kept, and only a lone search explains.
     let (alone, both) = (&[Fitted][..], &[Fitted, FittedRobustly][..]);
-    for (truth, seed, order) in [
-        ([-0.565, 0.235, 0.024, 0.170, 0.443, -0.054], 225.0, alone),
-        ([-0.243, 0.225, 0.026, 0.133, 0.476, 0.070], 605.0, alone),
-        ([-0.524, 0.337, 0.035, 0.129, 0.500, -0.018], 155.0, alone),
-        ([0.481, 0.339, 0.022, 0.213, 0.511, -0.015], 906.0, alone),
-        ([-0.117, 0.245, 0.018, 0.206, 0.501, 0.013], 139.0, both),
-        ([-0.168, 0.282, 0.026, 0.220, 0.465, -0.017], 538.0, both),
+    for (truth, seed, measured, order) in [
+        (
+            [-0.565, 0.235, 0.024, 0.170, 0.443, -0.054],
+            225.0,
+            0.0000,
+            alone,
+        ),
+        (
+            [-0.243, 0.225, 0.026, 0.133, 0.476, 0.070],
+            605.0,
+            0.0069,
+            alone,
+        ),
+        (
+            [-0.524, 0.337, 0.035, 0.129, 0.500, -0.018],
+            155.0,
+            0.0447,
+            alone,
+        ),
+        (
+            [0.481, 0.339, 0.022, 0.213, 0.511, -0.015],
+            906.0,
+            0.0001,
+            alone,
+        ),
+        (
+            [-0.117, 0.245, 0.018, 0.206, 0.501, 0.013],
+            139.0,
+            0.0385,
+            both,
+        ),
+        (
+            [-0.168, 0.282, 0.026, 0.220, 0.465, -0.017],
+            538.0,
+            0.0064,
+            both,
+        ),
     ] {
         let (scenario, experiment) = corner_record(truth, seed);
-        let search = run_first_search(&scenario, &experiment);
+        let (search, apart) = run_first_search(&scenario, &experiment);
+        assert!(
+            apart < tolerance && (apart - measured).abs() < 2e-3,
+            "seed {seed}: {apart} m apart (measured {measured})"
+        );
         assert_eq!(search.searched, order, "seed {seed}");
         assert_eq!(search.starts.explained, order.len() == 1, "seed {seed}");
         assert_eq!(
@@ -340,13 +392,67 @@ fn the_first_search_is_made_around_the_robust_fit_only_where_the_least_squares_o
             first_search(&scenario, &experiment, Fitted),
             "seed {seed}"
         );
-        if order.len() == 2 {
-            assert!(
-                !first_search(&scenario, &experiment, FittedRobustly).explained,
-                "seed {seed}"
-            );
-        }
     }
+}
+
+/// `WithoutObject::distance_to` and `differs_from` compare the other states that are not angles
+/// (a corner's walls, in metres) and ignore θc: walls 3 cm apart in dy lie 0.03 m apart and differ
+/// at a tolerance of 2 cm and not at 5 cm, whatever their θc; the object's states do not count.
+#[test]
+fn two_worlds_without_an_object_differ_by_their_walls_alone() {
+    use nalgebra::SVector;
+    let system = elocate::scene::CornerSystem::new(
+        load("scenarios/corner.toml", &[])
+            .measurement_model::<3>()
+            .unwrap(),
+    );
+    let world = |dy: f64, theta_c: f64, d: f64| bank::WithoutObject {
+        x: SVector::<f64, 6>::from_column_slice(&[0.4, dy, theta_c, d, 0.3, 0.02]),
+        around: bank::Around::Fitted,
+    };
+    let (a, b) = (world(0.20, 0.0, 0.3), world(0.23, 0.5, 5.0));
+    assert!((a.distance_to(&system, &b) - 0.03).abs() < 1e-12);
+    assert!(a.differs_from(&system, &b, 0.02));
+    assert!(!a.differs_from(&system, &b, 0.05));
+    assert!(!a.differs_from(&system, &world(0.20, 1.0, 1e3), 1e-12));
+}
+
+/// A large sphere (a = 31 mm) 5.6 cm beside the path, with wall y 17 cm from the probe: its rows
+/// pull the least-squares fit of the walls without an object off, and no fit of that fit's
+/// search explains the record. The robust fit lies farther than `PULLED_WALLS` of the probe's
+/// length from it, so its search is made first; it explains the record, and the least-squares
+/// search is never made. (Found among 150 simulated corners drawn with large spheres near the
+/// path and near wall y, by a build that made the least-squares search first: 4 made both
+/// searches, and the robust one explained 3 of them; on this record that build took about 1.3
+/// times as long, 11 pairs of whole processes.)
+#[test]
+fn where_the_object_pulls_the_least_squares_fit_off_the_robust_search_comes_first() {
+    use bank::Around::{Fitted, FittedRobustly};
+    let truth = [
+        0.3003064206466692,
+        0.2781209910943003,
+        0.03126661317433374,
+        0.17294597363530925,
+        0.5199557374168637,
+        -0.0215312892061498,
+    ];
+    let (scenario, experiment) = corner_record(truth, 5086.0);
+    let (search, apart) = run_first_search(&scenario, &experiment);
+    let tolerance = bank::PULLED_WALLS * elocate::run::spread(&scenario).probe_length;
+    // Measured: 2.99 m apart (the least-squares fit moves wall x out of the way).
+    assert!(
+        apart > 1.0 && tolerance < 0.06,
+        "{apart} m apart, tolerance {tolerance}"
+    );
+    assert_eq!(search.searched, vec![FittedRobustly]);
+    assert!(!first_search(&scenario, &experiment, Fitted).explained);
+    let robust = first_search(&scenario, &experiment, FittedRobustly);
+    assert!(robust.explained);
+    assert_eq!(search.starts, robust);
+    let output = run(&scenario, &experiment, RunOptions::default()).expect("run");
+    // Measured: 0.14 mm.
+    let error = final_error(&output);
+    assert!(error < 1e-3, "final error {error} m");
 }
 
 /// Three simulated corners (the bundled scenario's probe, path and first estimates; each sphere
