@@ -159,8 +159,8 @@ fn corner_record(truth: [f64; 6], seed: f64) -> (Scenario, Experiment) {
     (scenario, experiment)
 }
 
-/// A sphere of 17 mm, 32 cm from the start and beside wall y, 9 cm from the probe's path at its
-/// nearest, is barely seen by the record: the filter ends 0.4 m from it (with its radius shrunk
+/// A sphere of 17 mm, 32 cm from the start, its centre 20 cm to the left of the probe's path at
+/// its nearest and 7.5 cm from wall y, is barely seen by the record: the filter ends 0.4 m from it (with its radius shrunk
 /// to 1 mm), and says so by its own σ. Its final centre's σ exceeds its radius, and the run
 /// warns that the record does not place the object. (Measured: the 21 of 131 simulated corners
 /// of the README's bank section that end beyond 50 mm all have σ > a; none within 5 mm has.)
@@ -417,7 +417,8 @@ fn two_worlds_without_an_object_differ_by_their_walls_alone() {
     assert!(!a.differs_from(&system, &world(0.20, 1.0, 1e3), 1e-12));
 }
 
-/// A large sphere (a = 31 mm) 5.6 cm beside the path, with wall y 17 cm from the probe: its rows
+/// A large sphere (a = 31 mm), its centre 8.4 cm beside the path and wall y 17 cm from the
+/// probe's start: its rows
 /// pull the least-squares fit of the walls without an object off, and no fit of that fit's
 /// search explains the record. The robust fit lies farther than `PULLED_WALLS` of the probe's
 /// length from it, so its search is made first; it explains the record, and the least-squares
