@@ -577,6 +577,12 @@ pub fn center_covariance<const N: usize>(
     [c[(0, 0)], c[(1, 1)], c[(0, 1)]]
 }
 
+/// The object centre's σ (m) from its covariance (var x, var y, cov xy) of
+/// [`center_covariance`]: √ of the trace, var x + var y.
+pub fn center_sd(covariance: &[f64; 3]) -> f64 {
+    (covariance[0] + covariance[1]).max(0.0).sqrt()
+}
+
 /// The Cramér–Rao bound on the last row's state of a record, from the Fisher information of the
 /// world x0 at the first row.
 #[derive(Debug, Clone, PartialEq)]
@@ -599,7 +605,7 @@ pub fn cramer_rao<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let x = system.transport(x0, &last);
     let c = center_covariance(&p, &x, system.object_offset());
     Ok(CramerRao {
-        position: (c[0] + c[1]).max(0.0).sqrt(),
+        position: center_sd(&c),
         states: p.diagonal().iter().map(|v| v.max(0.0).sqrt()).collect(),
     })
 }

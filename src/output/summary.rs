@@ -314,10 +314,7 @@ impl SummaryBuilder {
             names: output.state_names.to_vec(),
             steps: self.rows,
             final_sd: last.map_or_else(Vec::new, |r| r.sd[..n].to_vec()),
-            position_sd_final: last.map(|r| {
-                let [var_x, var_y, _] = r.center_covariance;
-                (var_x + var_y).max(0.0).sqrt()
-            }),
+            position_sd_final: last.map(|r| crate::refine::center_sd(&r.center_covariance)),
             a_over_side: output
                 .side
                 .zip(last)
