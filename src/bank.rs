@@ -437,17 +437,14 @@ struct RowWithout<const N: usize, const M: usize> {
     to_sensor: nalgebra::Rotation2<f64>,
 }
 
-/// The whitened residual of the record at row k (currents `z`, the sensor at `pose`) for the
-/// state `x0` at the first row.
-fn row_residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
+/// h of the record's row with the sensor at `pose` for the state `x0` at the first row; `None`
+/// where h cannot be evaluated.
+fn row_h<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     x0: &SVector<f64, N>,
     pose: &Pose,
-    z: &SVector<f64, M>,
-    inv_sd: &SVector<f64, M>,
 ) -> Option<SVector<f64, M>> {
-    let h = system.observe(&system.transport(x0, pose))?;
-    Some((z - h).component_mul(inv_sd))
+    system.observe(&system.transport(x0, pose))
 }
 
 /// The whitened residual and the whitened Jacobian, with respect to the states `others`, of the
@@ -456,7 +453,9 @@ fn row_residual<const N: usize, const M: usize, S: StaticWorld<N, M>>(
 /// instead of central differences' two. Its relative error, of the order of the step over the
 /// walls' distance (10⁻⁶ to 10⁻⁵), only steers the walls' fit, whose cost is exact, and the
 /// cells' first-order correction of the walls; on 131 simulated corners it left every final
-/// error within 40 mm the same to 1 nm.
+/// error within 40 mm the same to 1 nm. `h` is h at x0 at that row ([`row_h`], or the same
+/// numbers by another way; `None` where it cannot be evaluated), which the caller has made
+/// already.
 fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     x0: &SVector<f64, N>,
@@ -464,8 +463,9 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     z: &SVector<f64, M>,
     inv_sd: &SVector<f64, M>,
     others: &[usize],
+    h: Option<SVector<f64, M>>,
 ) -> RowTerms<M> {
-    let h = system.observe(&system.transport(x0, pose))?;
+    let h = h?;
     let residual = (z - h).component_mul(inv_sd);
     let mut j = DMatrix::<f64>::zeros(M, others.len());
     for (c, &i) in others.iter().enumerate() {
@@ -692,19 +692,29 @@ impl<const M: usize> Grid<M> {
         // The other states fitted without an object, the prior keeping them near `base`; in a
         // second search (`Around::Held`) they stay at `base`.
         if k_others > 0 && around != Around::Held {
-            // Each row's whitened residual and Jacobian at a state, on any core, in row order.
-            let terms_at = |x: &SVector<f64, N>| -> Vec<RowTerms<M>> {
+            // Each row's h at a state, on any core, in row order.
+            let h_at = |x: &SVector<f64, N>| -> Vec<Option<SVector<f64, M>>> {
                 rows.par_iter()
-                    .map(|(k, z, weights)| {
-                        residual_and_jacobian(system, x, &poses[*k], z, weights, &others)
-                    })
+                    .map(|(k, _, _)| row_h(system, x, &poses[*k]))
                     .collect()
             };
-            // The residuals alone, for a trial step's cost.
-            let residuals_at = |x: &SVector<f64, N>| -> Vec<Option<SVector<f64, M>>> {
-                rows.par_iter()
-                    .map(|(k, z, weights)| row_residual(system, x, &poses[*k], z, weights))
+            // The whitened residuals of those h, for a trial step's cost.
+            let residuals_of = |hs: &[Option<SVector<f64, M>>]| -> Vec<Option<SVector<f64, M>>> {
+                rows.iter()
+                    .zip(hs)
+                    .map(|((_, z, weights), h)| h.map(|h| (z - h).component_mul(weights)))
                     .collect()
+            };
+            // Each row's whitened residual and Jacobian at a state whose h are `hs`: the
+            // Jacobian's forward differences start from them, so that h at a kept trial is not
+            // made again.
+            let terms_at = |x: &SVector<f64, N>, hs: &[Option<SVector<f64, M>>]| {
+                rows.par_iter()
+                    .zip(hs)
+                    .map(|((k, z, weights), h)| {
+                        residual_and_jacobian(system, x, &poses[*k], z, weights, &others, *h)
+                    })
+                    .collect::<Vec<RowTerms<M>>>()
             };
             // The normal equations at a point and its cost, made again only when a step is kept
             // (a rejected step changes the damping alone).
@@ -743,7 +753,7 @@ impl<const M: usize> Grid<M> {
                     let cost = walls_cost(far, base, base_sd, &others, residuals, c2);
                     (c2, a, g, cost)
                 };
-            let terms = terms_at(&far);
+            let terms = terms_at(&far, &h_at(&far));
             let residuals: Vec<Option<SVector<f64, M>>> =
                 terms.iter().map(|t| t.as_ref().map(|(r, _)| *r)).collect();
             let (mut c2, mut a, mut g, mut now) = equations_at(&far, &terms, &residuals);
@@ -764,7 +774,8 @@ impl<const M: usize> Grid<M> {
                 system.project(&mut trial);
                 // The trial's cost needs its residuals only; its Jacobian, once it is kept and
                 // another step follows.
-                let trial_residuals = residuals_at(&trial);
+                let trial_hs = h_at(&trial);
+                let trial_residuals = residuals_of(&trial_hs);
                 let (then, rows_then) =
                     walls_cost(&trial, base, base_sd, &others, &trial_residuals, c2);
                 let (cost_now, rows_now) = now;
@@ -774,7 +785,8 @@ impl<const M: usize> Grid<M> {
                     if cost_now - then <= WALLS_FIT_TOLERANCE * cost_now {
                         break;
                     }
-                    (c2, a, g, now) = equations_at(&far, &terms_at(&far), &trial_residuals);
+                    (c2, a, g, now) =
+                        equations_at(&far, &terms_at(&far, &trial_hs), &trial_residuals);
                 } else {
                     lambda = if lambda == 0.0 { 1e-2 } else { lambda * 10.0 };
                     if lambda > WALLS_FIT_MAX_LAMBDA {
@@ -869,10 +881,13 @@ pub fn starts_on<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         .par_iter()
         .map(|(k, z, weights)| {
             let pose = poses[*k];
-            let (r, w) = residual_and_jacobian(system, &far, &pose, z, weights, &others)?;
             let x = system.transport(&far, &pose);
             let background = system.background(&x);
+            // h without the object, the same numbers as `row_h`: the residual's and the
+            // Jacobian's start.
             let free = system.observe_beside(&background, &x)?;
+            let (r, w) =
+                residual_and_jacobian(system, &far, &pose, z, weights, &others, Some(free))?;
             Some(RowWithout {
                 r,
                 w,

@@ -105,16 +105,8 @@ fn step<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     }
 }
 
-/// h at the transported state, if the state is physical ([`StaticWorld::admissible`]).
-fn predicted<const N: usize, const M: usize, S: StaticWorld<N, M>>(
-    system: &S,
-    x0: &SVector<f64, N>,
-    pose: &Pose,
-) -> Option<SVector<f64, M>> {
-    predicted_with_background(system, x0, pose).map(|(z, ..)| z)
-}
-
-/// [`predicted`], the background of h there ([`StaticWorld::background`]) and the state there.
+/// h at the state transported to `pose`, if that state is physical ([`StaticWorld::admissible`]),
+/// with the background of h there ([`StaticWorld::background`]) and the state itself.
 fn predicted_with_background<const N: usize, const M: usize, S: StaticWorld<N, M>>(
     system: &S,
     x0: &SVector<f64, N>,
@@ -276,22 +268,52 @@ fn cost<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     rows: &[Row<M>],
     x0: &SVector<f64, N>,
 ) -> Result<f64, usize> {
-    let partial: Vec<Result<f64, usize>> = rows
+    cost_and_bases(system, record, rows, x0, false).map(|(total, _)| total)
+}
+
+/// What a row's forward-difference Jacobian at a world starts from: h there, its background
+/// ([`StaticWorld::background`]) and the state there ([`predicted_with_background`]).
+type Base<const N: usize, const M: usize> = (SVector<f64, M>, Background<M>, SVector<f64, N>);
+
+/// [`cost`], and with `keep` each row's [`Base`] in row order: the fit that keeps the world
+/// hands them to [`normal_equations`], which then evaluates h there no more (the same numbers).
+fn cost_and_bases<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
+    system: &S,
+    record: &Record<'_, M>,
+    rows: &[Row<M>],
+    x0: &SVector<f64, N>,
+    keep: bool,
+) -> Result<(f64, Vec<Base<N, M>>), usize> {
+    type Part<const N: usize, const M: usize> = Result<(f64, Vec<Base<N, M>>), usize>;
+    let partial: Vec<Part<N, M>> = rows
         .par_chunks(CHUNK)
         .map(|chunk| {
             let mut total = 0.0;
+            let mut bases = Vec::with_capacity(if keep { chunk.len() } else { 0 });
             for (k, z, weights) in chunk {
-                let zc = predicted(system, x0, &record.poses[*k]).ok_or(*k)?;
-                total += (z - zc).component_mul(weights).norm_squared();
+                let base = predicted_with_background(system, x0, &record.poses[*k]).ok_or(*k)?;
+                total += (z - base.0).component_mul(weights).norm_squared();
+                if keep {
+                    bases.push(base);
+                }
             }
-            Ok(total)
+            Ok((total, bases))
         })
         .collect();
-    partial.into_iter().sum()
+    // The chunks' totals added in order, as a sum of the chunks' results would add them.
+    let mut totals = Vec::with_capacity(partial.len());
+    let mut bases = Vec::with_capacity(if keep { rows.len() } else { 0 });
+    for part in partial {
+        let (total, chunk_bases) = part?;
+        totals.push(total);
+        bases.extend(chunk_bases);
+    }
+    Ok((totals.into_iter().sum(), bases))
 }
 
 /// The normal equations at x0: A = Σ JᵀJ (the Fisher information), g = Σ Jᵀr and Σ |r|², the
-/// Jacobian made by `differences`.
+/// Jacobian made by `differences`. `bases`, when given, are each row's [`Base`] at x0 (from
+/// [`cost_and_bases`] at the same x0), so that h is not evaluated there again.
 #[allow(clippy::type_complexity)]
 fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     system: &S,
@@ -299,18 +321,23 @@ fn normal_equations<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>
     rows: &[Row<M>],
     x0: &SVector<f64, N>,
     differences: Differences,
+    bases: Option<&[Base<N, M>]>,
 ) -> Result<(SMatrix<f64, N, N>, SVector<f64, N>, f64, usize), usize> {
     type Sums<const N: usize> = (SMatrix<f64, N, N>, SVector<f64, N>, f64);
     let steps = Steps::of(system, x0);
     let partial: Vec<Result<Sums<N>, usize>> = rows
         .par_chunks(CHUNK)
-        .map(|chunk| {
+        .enumerate()
+        .map(|(c, chunk)| {
             let mut a = SMatrix::<f64, N, N>::zeros();
             let mut g = SVector::<f64, N>::zeros();
             let mut total = 0.0;
-            for (k, z, weights) in chunk {
+            for (i, (k, z, weights)) in chunk.iter().enumerate() {
                 let pose = &record.poses[*k];
-                let (zc, background, x) = predicted_with_background(system, x0, pose).ok_or(*k)?;
+                let (zc, background, x) = match bases {
+                    Some(bases) => bases[c * CHUNK + i],
+                    None => predicted_with_background(system, x0, pose).ok_or(*k)?,
+                };
                 let r = (z - zc).component_mul(weights);
                 let center = (differences == Differences::Forward).then_some(&zc);
                 let j = jacobian_beside(system, x0, &steps, pose, &x, weights, &background, center)
@@ -432,7 +459,7 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
     let radius = system.object_offset() + 2;
     let mut shrink = 0;
     let (mut a, mut g, mut current, rows) = loop {
-        match normal_equations(system, record, &measured, &x, differences) {
+        match normal_equations(system, record, &measured, &x, differences, None) {
             Ok(equations) => break equations,
             Err(row) if shrink >= 12 => return Err(RefineError::SeedOutsideDomain(row)),
             Err(_) => {
@@ -483,16 +510,22 @@ pub fn fit_bounded<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
             };
             delta[i].abs() <= 1e-10 * scale
         });
-        let trial_cost = cost(system, record, &measured, &trial).ok();
+        // A forward-difference Jacobian starts from h at the trial, which its cost evaluates:
+        // kept for the normal equations, should the step be taken. (A central one does not;
+        // the refinement keeps nothing per row beyond its record.)
+        let keep = differences == Differences::Forward;
+        let trial_cost = cost_and_bases(system, record, &measured, &trial, keep).ok();
         match trial_cost {
-            Some(c) if c <= current && predicted_reduction > 0.0 => {
+            Some((c, bases)) if c <= current && predicted_reduction > 0.0 => {
                 let rho = (current - c) / predicted_reduction;
                 x = trial;
                 if let Some(e) = beyond(&x) {
                     return Err(e);
                 }
-                (a, g, current, _) = normal_equations(system, record, &measured, &x, differences)
-                    .map_err(RefineError::SeedOutsideDomain)?;
+                let bases = keep.then_some(bases.as_slice());
+                (a, g, current, _) =
+                    normal_equations(system, record, &measured, &x, differences, bases)
+                        .map_err(RefineError::SeedOutsideDomain)?;
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
                 if small {
