@@ -178,7 +178,9 @@ pub enum Differences {
     /// distance (10⁻⁶ to 10⁻⁵). For fits that the Jacobian only steers: the bank's fits of its
     /// grid cells, whose covariance only sets a start's σ (three times over; on the sphere
     /// fixture's record, 8 iterations end within 0.005 σ of the central fit's, their variances
-    /// within 3.2 × 10⁻⁴, `tests/refine.rs`).
+    /// within 3.2 × 10⁻⁴, `tests/refine.rs`). Such a fit keeps each row's h, background and
+    /// state at a trial step (152 bytes a row for a corner with three receivers), so that a kept
+    /// step's Jacobian starts from them: meant for fits over a few hundred rows.
     Forward,
 }
 
