@@ -644,3 +644,56 @@ pub fn cramer_rao<const N: usize, const M: usize, S: StaticWorld<N, M> + Sync>(
         states: p.diagonal().iter().map(|v| v.max(0.0).sqrt()).collect(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::CornerSystem;
+    use crate::world::dead_reckon;
+
+    /// The normal equations from the bases a trial's cost kept are those made afresh, to the bit,
+    /// over a record of more rows than a chunk (so that the bases of later chunks are found by
+    /// their index), and the cost that keeps them is the cost.
+    #[test]
+    fn the_kept_bases_give_the_normal_equations_made_afresh() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/corner.toml");
+        let scenario = crate::scenario::Scenario::load(&path, &[]).unwrap();
+        let experiment = crate::pipeline::load_experiment(&scenario, None).unwrap();
+        let system = CornerSystem::new(scenario.measurement_model::<3>().unwrap());
+        let poses = dead_reckon(&experiment.t, &experiment.v, &experiment.omega);
+        let record = Record {
+            poses: &poses,
+            experiment: &experiment,
+            inv_sd: SVector::<f64, 3>::from_fn(|i, _| 1.0 / scenario.filter.measurement_sd[i]),
+            rows: None,
+        };
+        let measured: Vec<Row<3>> = record.measured().collect();
+        assert!(measured.len() > 4 * CHUNK, "{} rows", measured.len());
+        // The true world, its walls and sphere moved a little (a trial step).
+        let truth = scenario.truth.clone().unwrap();
+        let mut x0 = SVector::<f64, 6>::from_column_slice(&truth);
+        x0 += SVector::<f64, 6>::new(1e-3, -1e-3, 2e-3, 1e-3, -2e-3, -5e-4);
+        let (total, bases) = cost_and_bases(&system, &record, &measured, &x0, true).unwrap();
+        assert_eq!(bases.len(), measured.len());
+        let plain = cost(&system, &record, &measured, &x0).unwrap();
+        assert_eq!(total.to_bits(), plain.to_bits());
+        let kept = normal_equations(
+            &system,
+            &record,
+            &measured,
+            &x0,
+            Differences::Forward,
+            Some(&bases),
+        )
+        .unwrap();
+        let afresh =
+            normal_equations(&system, &record, &measured, &x0, Differences::Forward, None).unwrap();
+        let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(kept.0.as_slice()), bits(afresh.0.as_slice()));
+        assert_eq!(bits(kept.1.as_slice()), bits(afresh.1.as_slice()));
+        assert_eq!(kept.2.to_bits(), afresh.2.to_bits());
+        assert_eq!((kept.3, afresh.3), (measured.len(), measured.len()));
+        // And the cost the normal equations sum is the trial's.
+        assert_eq!(kept.2.to_bits(), total.to_bits());
+    }
+}
