@@ -772,8 +772,8 @@ impl<const M: usize> Grid<M> {
                     trial[i] += delta[c];
                 }
                 system.project(&mut trial);
-                // The trial's cost needs its residuals only; its Jacobian, once it is kept and
-                // another step follows.
+                // The trial's cost needs its residuals only; its Jacobian, from the same h, once
+                // it is kept and another step follows.
                 let trial_hs = h_at(&trial);
                 let trial_residuals = residuals_of(&trial_hs);
                 let (then, rows_then) =
