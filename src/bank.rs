@@ -476,7 +476,7 @@ fn residual_and_jacobian<const N: usize, const M: usize, S: StaticWorld<N, M>>(
         };
         let mut plus = *x0;
         plus[i] += step;
-        let zp = system.observe(&system.transport(&plus, pose))?;
+        let zp = row_h(system, &plus, pose)?;
         let column = (zp - h).component_mul(inv_sd) / step;
         for r in 0..M {
             j[(r, c)] = column[r];
