@@ -1,17 +1,42 @@
 //! CSV sinks: `estimates.csv` (SPEC §5: `t`, each state, `sd_<state>`, `pred_i1 … pred_im`,
 //! `nis`, and with truth `err_<state>` and `position_error`) and the simulator's input CSV
 //! (`t, v, omega, i1 … im, true_<state>`). Numbers are written in their shortest round-trip form
-//! (Ryū, e.g. `0.0074221`, `2e-7`); a missing NIS or current is an empty cell, never NaN.
+//! in Ryū's notation (e.g. `0.0074221`, `2e-7`, `1e16`); a missing NIS or current is an empty
+//! cell, never NaN.
 
 use crate::experiment::Experiment;
 use crate::run::{StepRecord, position_error, state_error};
 use crate::scene::Scene;
 use std::io::Write;
 
+/// The shortest round-trip text of finite doubles in Ryū's notation: Żmij's digits, which are
+/// Ryū's (both give the shortest digits that read back to the same double, the closest of
+/// those when several are as short), and Żmij's notation but for the `+` it writes in a
+/// positive exponent (`1e+16`, where Ryū writes `1e16`). Żmij formats this crate's tables in
+/// about two thirds of Ryū's time; the test below holds the two to the same bytes.
+struct NumberText(zmij::Buffer);
+
+impl NumberText {
+    fn new() -> Self {
+        Self(zmij::Buffer::new())
+    }
+
+    /// Appends finite `value` to `text`.
+    fn push_to(&mut self, value: f64, text: &mut String) {
+        let formatted = self.0.format_finite(value);
+        // Below 10¹⁵ no exponent is positive; above, drop the `+` (the only one a number has).
+        if value.abs() < 1e15 {
+            text.push_str(formatted);
+        } else {
+            text.extend(formatted.chars().filter(|&c| c != '+'));
+        }
+    }
+}
+
 /// A CSV text under construction, one finite number or empty cell at a time.
 struct CsvText {
     text: String,
-    number: ryu::Buffer,
+    number: NumberText,
 }
 
 impl CsvText {
@@ -21,7 +46,7 @@ impl CsvText {
         text.push('\n');
         Self {
             text,
-            number: ryu::Buffer::new(),
+            number: NumberText::new(),
         }
     }
 
@@ -30,7 +55,7 @@ impl CsvText {
         if !first {
             self.text.push(',');
         }
-        self.text.push_str(self.number.format_finite(value));
+        self.number.push_to(value, &mut self.text);
     }
 
     fn cells<'a>(&mut self, values: impl IntoIterator<Item = &'a f64>) {
@@ -127,7 +152,7 @@ impl<W: Write> EstimatesWriter<W> {
             started: false,
             line: CsvText {
                 text: String::with_capacity(1024),
-                number: ryu::Buffer::new(),
+                number: NumberText::new(),
             },
             written: 0,
         }
@@ -329,4 +354,55 @@ pub fn experiment_csv(experiment: &Experiment, names: &[&str]) -> String {
         csv.end_row();
     }
     csv.text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::NumberText;
+    use rand::{Rng, SeedableRng};
+
+    fn text_of(value: f64) -> String {
+        let mut text = String::new();
+        NumberText::new().push_to(value, &mut text);
+        text
+    }
+
+    /// Ryū, the notation's oracle, and the text written agree to the byte: on every power of ten
+    /// from 10⁻³²⁴ to 10³⁰⁸ and its three neighbours each side (where the notation switches
+    /// from decimals to an exponent, and where shortest digits are hardest), on subnormals and
+    /// the extremes, and on 300,000 doubles drawn (random bits, and random digits at every
+    /// magnitude from 10⁻¹² to 10¹⁸), each with both signs.
+    #[test]
+    fn numbers_are_written_as_ryu_writes_them() {
+        let mut ryu = ryu::Buffer::new();
+        let mut values = vec![
+            0.0,
+            1.0,
+            0.1,
+            2e-7,
+            5e-324,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+            1e15,
+            1e16,
+        ];
+        for exponent in -324..=308 {
+            let bits = 10f64.powi(exponent).to_bits();
+            values.extend((bits.saturating_sub(3)..=bits + 3).map(f64::from_bits));
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..100_000 {
+            values.push(f64::from_bits(rng.random::<u64>()));
+            values.push(rng.random::<f64>() * 10f64.powi(rng.random_range(-12..=18)));
+            values.push(rng.random_range(-1_000_000_i64..=1_000_000) as f64 * 1e-6);
+        }
+        let mut checked = 0;
+        for value in values.into_iter().filter(|v| v.is_finite()) {
+            for v in [value, -value] {
+                assert_eq!(text_of(v), ryu.format_finite(v), "{v:e}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 600_000, "{checked}");
+    }
 }
