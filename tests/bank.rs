@@ -160,10 +160,11 @@ fn corner_record(truth: [f64; 6], seed: f64) -> (Scenario, Experiment) {
 }
 
 /// A sphere of 17 mm, 32 cm from the start, its centre 20 cm to the left of the probe's path at
-/// its nearest and 7.5 cm from wall y, is barely seen by the record: the filter ends 0.4 m from it (with its radius shrunk
-/// to 1 mm), and says so by its own σ. Its final centre's σ exceeds its radius, and the run
-/// warns that the record does not place the object. (Measured: the 21 of 131 simulated corners
-/// of the README's bank section that end beyond 50 mm all have σ > a; none within 5 mm has.)
+/// its nearest and 7.5 cm from wall y, is barely seen by the record: the filter ends 0.4 m from
+/// it (with its radius shrunk to 1 mm), and says so by its own σ. Its final centre's σ exceeds
+/// its radius, and the run warns that the record does not place the object. (Measured: the 21
+/// of 131 simulated corners of the README's bank section that end beyond 50 mm all have σ > a;
+/// none within 5 mm has.)
 #[test]
 fn a_sphere_the_record_barely_sees_is_reported_as_not_placed() {
     let truth = [
@@ -339,7 +340,8 @@ fn the_first_search_begins_around_the_least_squares_fit_where_the_two_fits_of_th
     assert!(search.starts.explained);
     assert_eq!(search.starts, first_search(&scenario, &experiment, Fitted));
 
-    // The order searched; the last search is the one kept, and only a lone search explains.
+    // The order searched. The least-squares search is kept on every record, and only a lone
+    // search explains it.
     let (alone, both) = (&[Fitted][..], &[Fitted, FittedRobustly][..]);
     for (truth, seed, measured, order) in [
         (
