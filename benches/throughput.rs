@@ -1,4 +1,5 @@
-//! Criterion benchmarks (`cargo bench`): one evaluation of h (sphere and corner); one UKF step
+//! Criterion benchmarks (`cargo bench`): one evaluation of h (sphere and corner); h at a corner
+//! step's 13 sigma points, as one batch of lanes and one by one; one UKF step
 //! (update + predict) of the sphere scene at L = 1 and L = 8 and of the corner scene at L = 1
 //! and L = 8; a full run of a 25,001-row corner record (25 s at 1 kHz) with the bank, without
 //! and with the recording, and with the single filter; sweep throughput at 1 and 2 jobs; the bank
@@ -111,6 +112,42 @@ fn measurements(c: &mut Criterion) {
             });
         }
     }
+    group.finish();
+}
+
+/// h at the 13 sigma points of a corner step at L = 1: through the model's batch of lanes (what
+/// the filter does) and one point at a time (the one-world path, `observe_each`).
+fn sigma_point_measurements(c: &mut Criterion) {
+    let s = scenario("corner.toml", &[]);
+    let system = CornerSystem::new(model(&s));
+    let ukf = filter::<6>(&s);
+    let center = SVector::<f64, 6>::from_iterator(s.truth.clone().expect("truth"));
+    let factor = ukf.p.cholesky().expect("P > 0").l();
+    let spread = factor * (6.0 + ukf.weights.lambda).sqrt();
+    let plus = nalgebra::SMatrix::<f64, 6, 6>::from_fn(|r, i| center[r] + spread[(r, i)]);
+    let minus = nalgebra::SMatrix::<f64, 6, 6>::from_fn(|r, i| center[r] - spread[(r, i)]);
+    let mut group = c.benchmark_group("observe_sigma");
+    group.throughput(Throughput::Elements(13));
+    group.bench_function("corner_L1_lanes", |b| {
+        b.iter(|| {
+            System::<6, 3>::observe_sigma(
+                &system,
+                std::hint::black_box(&center),
+                std::hint::black_box(&plus),
+                std::hint::black_box(&minus),
+            )
+        })
+    });
+    group.bench_function("corner_L1_one_by_one", |b| {
+        b.iter(|| {
+            elocate::filter::observe_each(
+                std::hint::black_box(&center),
+                std::hint::black_box(&plus),
+                std::hint::black_box(&minus),
+                |x| System::<6, 3>::observe(&system, x),
+            )
+        })
+    });
     group.finish();
 }
 
@@ -261,6 +298,7 @@ criterion_group!(
     benches,
     ukf_steps,
     measurements,
+    sigma_point_measurements,
     full_runs,
     sweeps,
     sweep_1000,

@@ -192,12 +192,21 @@ fn sigma_points<const N: usize>(
 
 /// The shared wall term gives the same numbers, to the bit, as evaluating every point on its own:
 /// sigma points along the object's columns (walls kept) and along the walls' (walls moved), and
-/// a state beside a background made at another object (the grid's and the fit's use).
+/// a state beside a background made at another object (the grid's and the fit's use). At L = 1
+/// the sigma points go through the model's batch of lanes, at L = 3 one by one.
 #[test]
 fn shared_wall_terms_change_no_bit() {
     use elocate::filter::System;
-    fn check<const N: usize>(scene: &Scene) {
-        let system = CornerSystem::new(model());
+    fn check<const N: usize>(scene: &Scene, order: usize) {
+        let mut model = model();
+        model = MeasurementModel::new(
+            model.probe,
+            model.medium_conductivity,
+            model.voltage,
+            model.object_conductivity,
+            order,
+        );
+        let system = CornerSystem::new(model);
         let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
         let (plus, minus) = sigma_points(&center);
         let (z0, zp, zm) = system.observe_sigma(&center, &plus, &minus).expect("h");
@@ -226,8 +235,41 @@ fn shared_wall_terms_change_no_bit() {
             "the object moved"
         );
     }
-    check::<6>(&CORNER);
-    check::<7>(&CORNER_CHI);
+    for order in [1, 3] {
+        check::<6>(&CORNER, order);
+        check::<7>(&CORNER_CHI, order);
+    }
+}
+
+/// The sphere's sigma points through the model's batch of lanes (L = 1) give the same numbers,
+/// to the bit, as evaluating every point on its own, with and without χ.
+#[test]
+fn the_sphere_s_batch_of_sigma_points_changes_no_bit() {
+    use elocate::filter::System;
+    fn check<const N: usize>(scene: &Scene) {
+        let system = SphereSystem::new(model());
+        assert_eq!(system.model.order, 1);
+        let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
+        let (plus, minus) = sigma_points(&center);
+        let (z0, zp, zm) = system.observe_sigma(&center, &plus, &minus).expect("h");
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let alone = System::<N, 3>::observe(&system, &center).expect("h");
+        assert_eq!(bits(z0.as_slice()), bits(alone.as_slice()));
+        for i in 0..N {
+            let p = System::<N, 3>::observe(&system, &plus.column(i).into_owned()).expect("h");
+            let m = System::<N, 3>::observe(&system, &minus.column(i).into_owned()).expect("h");
+            assert_eq!(bits(zp.column(i).as_slice()), bits(p.as_slice()), "+{i}");
+            assert_eq!(bits(zm.column(i).as_slice()), bits(m.as_slice()), "−{i}");
+        }
+        // A sigma point where h is undefined (a NaN distance) leaves h undefined at the set, as
+        // at that point alone.
+        let mut undefined = plus;
+        undefined[(scene.object, 0)] = f64::NAN;
+        assert!(System::<N, 3>::observe(&system, &undefined.column(0).into_owned()).is_none());
+        assert!(system.observe_sigma(&center, &undefined, &minus).is_none());
+    }
+    check::<3>(&SPHERE);
+    check::<4>(&SPHERE_CHI);
 }
 
 /// The shared trigonometry of the process model gives the same numbers, to the bit, as

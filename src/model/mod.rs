@@ -3,6 +3,7 @@
 //! walls by images, reduction to the m×m resistance matrix and to the receiver currents), the
 //! evolution model of SPEC §3, and the exact unicycle motion used by the simulator.
 
+pub mod batch;
 pub mod geometry;
 pub mod kernel;
 pub mod measurement;

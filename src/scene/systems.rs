@@ -8,6 +8,7 @@
 use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::{System, observe_each, propagate_each};
+use crate::model::batch::{DipoleWorlds, LANES, WallLanes};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::trig::{polar_point, rotation, sin_cos};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
@@ -92,6 +93,77 @@ impl SharedSinCos {
             sin_cos(angle)
         }
     }
+}
+
+/// h at the sigma points (the centre, then the columns of `plus` and of `minus`) of a dipole
+/// model (L = 1) as one batch of the model's lanes ([`MeasurementModel::dipole_currents`]):
+/// the numbers of [`scene_currents`] at each point, to the bit, the angles' sines and cosines
+/// shared where a point keeps the centre's. `None` if h cannot be evaluated at a point; `Some`
+/// only for a dipole model and at most [`LANES`] points (otherwise the caller evaluates them
+/// one by one): see the systems' `observe_sigma`.
+#[allow(clippy::type_complexity)]
+fn observe_dipole_lanes<const N: usize, const M: usize>(
+    model: &MeasurementModel<M>,
+    scene: &Scene,
+    center: &SVector<f64, N>,
+    plus: &SMatrix<f64, N, N>,
+    minus: &SMatrix<f64, N, N>,
+) -> Option<Option<(SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>)>> {
+    let count = 2 * N + 1;
+    if model.order != 1 || count > LANES {
+        return None;
+    }
+    let point = |p: usize| -> SVector<f64, N> {
+        match p {
+            0 => *center,
+            p if p <= N => plus.column(p - 1).into_owned(),
+            p => minus.column(p - 1 - N).into_owned(),
+        }
+    };
+    let o = scene.object;
+    let bearing = SharedSinCos::new(center[o + 1]);
+    let heading = scene.walls.map(|w| (w, SharedSinCos::new(center[w + 2])));
+    let mut worlds = DipoleWorlds {
+        count,
+        center_x: [0.0; LANES],
+        center_y: [0.0; LANES],
+        radius: [0.0; LANES],
+        kappa: [0.0; LANES],
+        walls: heading.map(|_| WallLanes {
+            dx: [0.0; LANES],
+            dy: [0.0; LANES],
+            cos: [0.0; LANES],
+            sin: [0.0; LANES],
+        }),
+    };
+    for l in 0..LANES {
+        // The padding lanes repeat the centre.
+        let x = point(if l < count { l } else { 0 });
+        // The sphere as `Sphere::from_polar` places it.
+        let (sin, cos) = bearing.of(x[o + 1]);
+        worlds.center_x[l] = x[o] * cos;
+        worlds.center_y[l] = x[o] * sin;
+        worlds.radius[l] = x[o + 2];
+        worlds.kappa[l] = model.dipole_kappa(scene.chi(x.as_slice()));
+        if let (Some((w, heading)), Some(walls)) = (&heading, worlds.walls.as_mut()) {
+            let (sin, cos) = heading.of(x[w + 2]);
+            walls.dx[l] = x[*w];
+            walls.dy[l] = x[w + 1];
+            walls.cos[l] = cos;
+            walls.sin[l] = sin;
+        }
+    }
+    let currents = model.dipole_currents(&worlds)?;
+    if !currents.all_defined(count) {
+        return Some(None);
+    }
+    let lane = |l: usize| currents.lane(l).expect("every lane is defined");
+    let (mut zp, mut zm) = (SMatrix::<f64, M, N>::zeros(), SMatrix::<f64, M, N>::zeros());
+    for i in 0..N {
+        zp.set_column(i, &lane(1 + i));
+        zm.set_column(i, &lane(1 + N + i));
+    }
+    Some(Some((lane(0), zp, zm)))
 }
 
 /// The Euler step of the sphere at offset `o` of a state, sin and cos of θ given.
@@ -197,6 +269,21 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
         scene_currents(&self.model, Self::scene::<N>(), x)
     }
 
+    /// A dipole model's sigma points go through the model as one batch of lanes.
+    fn observe_sigma(
+        &self,
+        center: &SVector<f64, N>,
+        plus: &SMatrix<f64, N, N>,
+        minus: &SMatrix<f64, N, N>,
+    ) -> Option<(SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>)> {
+        let scene = Self::scene::<N>();
+        observe_dipole_lanes(&self.model, scene, center, plus, minus).unwrap_or_else(|| {
+            observe_each(center, plus, minus, |x| {
+                scene_currents(&self.model, scene, x)
+            })
+        })
+    }
+
     fn project(&self, x: &mut SVector<f64, N>) -> bool {
         let moved = project_object(&self.model.probe, self.reach, x, SPHERE_OBJECT);
         project_contrast(x, Self::scene::<N>().contrast) || moved
@@ -266,7 +353,8 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
         scene_currents(&self.model, Self::scene::<N>(), x)
     }
 
-    /// The sigma points along the object's columns of the lower Cholesky factor (the walls come
+    /// A dipole model's sigma points go through the model as one batch of lanes. Otherwise, the
+    /// sigma points along the object's columns of the lower Cholesky factor (the walls come
     /// first in the state) keep the centre's walls: they share its wall term.
     fn observe_sigma(
         &self,
@@ -275,6 +363,9 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
         minus: &SMatrix<f64, N, N>,
     ) -> Option<(SVector<f64, M>, SMatrix<f64, M, N>, SMatrix<f64, M, N>)> {
         let scene = Self::scene::<N>();
+        if let Some(batch) = observe_dipole_lanes(&self.model, scene, center, plus, minus) {
+            return batch;
+        }
         let walls_of = |x: &SVector<f64, N>| {
             scene
                 .corner(x.as_slice())
