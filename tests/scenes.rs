@@ -190,6 +190,27 @@ fn sigma_points<const N: usize>(
     )
 }
 
+/// Asserts that h at a set of sigma points is h at each point on its own, to the bit; returns h
+/// at the centre.
+fn sigma_points_one_by_one<const N: usize, S: elocate::filter::System<N, 3>>(
+    system: &S,
+    center: &SVector<f64, N>,
+    plus: &nalgebra::SMatrix<f64, N, N>,
+    minus: &nalgebra::SMatrix<f64, N, N>,
+) -> SVector<f64, 3> {
+    let (z0, zp, zm) = system.observe_sigma(center, plus, minus).expect("h");
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let alone = system.observe(center).expect("h");
+    assert_eq!(bits(z0.as_slice()), bits(alone.as_slice()));
+    for i in 0..N {
+        let p = system.observe(&plus.column(i).into_owned()).expect("h");
+        let m = system.observe(&minus.column(i).into_owned()).expect("h");
+        assert_eq!(bits(zp.column(i).as_slice()), bits(p.as_slice()), "+{i}");
+        assert_eq!(bits(zm.column(i).as_slice()), bits(m.as_slice()), "−{i}");
+    }
+    z0
+}
+
 /// The shared wall term gives the same numbers, to the bit, as evaluating every point on its own:
 /// sigma points along the object's columns (walls kept) and along the walls' (walls moved), and
 /// a state beside a background made at another object (the grid's and the fit's use). At L = 1
@@ -198,27 +219,18 @@ fn sigma_points<const N: usize>(
 fn shared_wall_terms_change_no_bit() {
     use elocate::filter::System;
     fn check<const N: usize>(scene: &Scene, order: usize) {
-        let mut model = model();
-        model = MeasurementModel::new(
-            model.probe,
-            model.medium_conductivity,
-            model.voltage,
-            model.object_conductivity,
+        let bundled = model();
+        let system = CornerSystem::new(MeasurementModel::new(
+            bundled.probe,
+            bundled.medium_conductivity,
+            bundled.voltage,
+            bundled.object_conductivity,
             order,
-        );
-        let system = CornerSystem::new(model);
+        ));
         let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
         let (plus, minus) = sigma_points(&center);
-        let (z0, zp, zm) = system.observe_sigma(&center, &plus, &minus).expect("h");
+        let z0 = sigma_points_one_by_one(&system, &center, &plus, &minus);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        let alone = System::<N, 3>::observe(&system, &center).expect("h");
-        assert_eq!(bits(z0.as_slice()), bits(alone.as_slice()));
-        for i in 0..N {
-            let p = System::<N, 3>::observe(&system, &plus.column(i).into_owned()).expect("h");
-            let m = System::<N, 3>::observe(&system, &minus.column(i).into_owned()).expect("h");
-            assert_eq!(bits(zp.column(i).as_slice()), bits(p.as_slice()), "+{i}");
-            assert_eq!(bits(zm.column(i).as_slice()), bits(m.as_slice()), "−{i}");
-        }
         let background = system.background(&center);
         assert!(background.is_some(), "a corner has walls to share");
         let mut moved = center;
@@ -251,16 +263,7 @@ fn the_sphere_s_batch_of_sigma_points_changes_no_bit() {
         assert_eq!(system.model.order, 1);
         let center = SVector::<f64, N>::from_column_slice(&state_of(scene));
         let (plus, minus) = sigma_points(&center);
-        let (z0, zp, zm) = system.observe_sigma(&center, &plus, &minus).expect("h");
-        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        let alone = System::<N, 3>::observe(&system, &center).expect("h");
-        assert_eq!(bits(z0.as_slice()), bits(alone.as_slice()));
-        for i in 0..N {
-            let p = System::<N, 3>::observe(&system, &plus.column(i).into_owned()).expect("h");
-            let m = System::<N, 3>::observe(&system, &minus.column(i).into_owned()).expect("h");
-            assert_eq!(bits(zp.column(i).as_slice()), bits(p.as_slice()), "+{i}");
-            assert_eq!(bits(zm.column(i).as_slice()), bits(m.as_slice()), "−{i}");
-        }
+        sigma_points_one_by_one(&system, &center, &plus, &minus);
         // A sigma point where h is undefined (a NaN distance) leaves h undefined at the set, as
         // at that point alone.
         let mut undefined = plus;

@@ -51,6 +51,26 @@ pub struct DipoleWorlds {
     pub walls: Option<WallLanes>,
 }
 
+impl DipoleWorlds {
+    /// `count` worlds, every lane zero, with zeroed walls when `with_walls`: to be filled in.
+    pub fn zeroed(count: usize, with_walls: bool) -> Self {
+        let zero = [0.0; LANES];
+        Self {
+            count,
+            center_x: zero,
+            center_y: zero,
+            radius: zero,
+            kappa: zero,
+            walls: with_walls.then_some(WallLanes {
+                dx: zero,
+                dy: zero,
+                cos: zero,
+                sin: zero,
+            }),
+        }
+    }
+}
+
 /// The currents of a batch: lane l's receivers' currents and whether R was positive definite.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LaneCurrents<const M: usize> {
@@ -348,19 +368,7 @@ mod tests {
             let with_walls = batch % 2 == 0;
             let with_chi = batch % 4 == 1;
             let count = 1 + rng.random_range(0..LANES);
-            let mut worlds = DipoleWorlds {
-                count,
-                center_x: [0.0; LANES],
-                center_y: [0.0; LANES],
-                radius: [0.0; LANES],
-                kappa: [0.0; LANES],
-                walls: with_walls.then_some(WallLanes {
-                    dx: [0.0; LANES],
-                    dy: [0.0; LANES],
-                    cos: [0.0; LANES],
-                    sin: [0.0; LANES],
-                }),
-            };
+            let mut worlds = DipoleWorlds::zeroed(count, with_walls);
             let mut expected = Vec::new();
             for l in 0..LANES {
                 let d = 0.02 + 0.6 * rng.random::<f64>();
@@ -429,14 +437,11 @@ mod tests {
             ObjectConductivity::Perfect,
             1,
         );
-        let mut worlds = DipoleWorlds {
-            count: 2,
-            center_x: [0.1; LANES],
-            center_y: [0.1; LANES],
-            radius: [0.02; LANES],
-            kappa: [model.dipole_kappa(None); LANES],
-            walls: None,
-        };
+        let mut worlds = DipoleWorlds::zeroed(2, false);
+        worlds.center_x = [0.1; LANES];
+        worlds.center_y = [0.1; LANES];
+        worlds.radius = [0.02; LANES];
+        worlds.kappa = [model.dipole_kappa(None); LANES];
         worlds.center_x[1] = model.probe.receivers[0].position.x;
         worlds.center_y[1] = model.probe.receivers[0].position.y;
         let got = model.dipole_currents(&worlds).expect("a dipole model");

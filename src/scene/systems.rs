@@ -8,7 +8,7 @@
 use super::definition::{CORNER, CORNER_CHI, SPHERE, SPHERE_CHI, Scene};
 use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sphere_is_clear};
 use crate::filter::{System, observe_each, propagate_each};
-use crate::model::batch::{DipoleWorlds, LANES, WallLanes};
+use crate::model::batch::{DipoleWorlds, LANES};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
 use crate::model::trig::{polar_point, rotation, sin_cos};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
@@ -123,19 +123,7 @@ fn observe_dipole_lanes<const N: usize, const M: usize>(
     let o = scene.object;
     let bearing = SharedSinCos::new(center[o + 1]);
     let heading = scene.walls.map(|w| (w, SharedSinCos::new(center[w + 2])));
-    let mut worlds = DipoleWorlds {
-        count,
-        center_x: [0.0; LANES],
-        center_y: [0.0; LANES],
-        radius: [0.0; LANES],
-        kappa: [0.0; LANES],
-        walls: heading.map(|_| WallLanes {
-            dx: [0.0; LANES],
-            dy: [0.0; LANES],
-            cos: [0.0; LANES],
-            sin: [0.0; LANES],
-        }),
-    };
+    let mut worlds = DipoleWorlds::zeroed(count, heading.is_some());
     for l in 0..LANES {
         // The padding lanes repeat the centre.
         let x = point(if l < count { l } else { 0 });
