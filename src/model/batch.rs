@@ -32,8 +32,9 @@ pub struct WallLanes {
     pub sin: [f64; LANES],
 }
 
-/// Up to [`LANES`] worlds of one sphere each, lane by lane; the lanes from `count` on are
-/// padding (copies of lane 0, so that they stay finite) and their currents mean nothing.
+/// Up to [`LANES`] worlds of one sphere each, lane by lane. The lanes from `count` on are
+/// padding whose currents mean nothing (the filter's systems fill them with lane 0's world, so
+/// that every lane stays finite).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DipoleWorlds {
     /// How many lanes hold a world.
@@ -132,7 +133,7 @@ fn lanes_avx2<const M: usize>(
     lanes(model, worlds)
 }
 
-/// One electrode's data across the lanes.
+/// One number of every lane.
 type Lane = [f64; LANES];
 
 // The lane functions below write into arrays they are given, with plain loops: everything

@@ -98,9 +98,9 @@ impl SharedSinCos {
 /// h at the sigma points (the centre, then the columns of `plus` and of `minus`) of a dipole
 /// model (L = 1) as one batch of the model's lanes ([`MeasurementModel::dipole_currents`]):
 /// the numbers of [`scene_currents`] at each point, to the bit, the angles' sines and cosines
-/// shared where a point keeps the centre's. `None` if h cannot be evaluated at a point; `Some`
-/// only for a dipole model and at most [`LANES`] points (otherwise the caller evaluates them
-/// one by one): see the systems' `observe_sigma`.
+/// shared where a point keeps the centre's. `None` when the batch does not apply (a model of
+/// L > 1, or more than [`LANES`] points: the caller evaluates them one by one, see the
+/// systems' `observe_sigma`); `Some(None)` when h cannot be evaluated at one of the points.
 #[allow(clippy::type_complexity)]
 fn observe_dipole_lanes<const N: usize, const M: usize>(
     model: &MeasurementModel<M>,
