@@ -94,14 +94,10 @@ impl<const M: usize> LaneCurrents<M> {
 
 impl<const M: usize> MeasurementModel<M> {
     /// κ₁ of the model's conductivity, or of the contrast χ when it is given: the coefficient
-    /// the one-world path gives the dipole.
+    /// the one-world path gives the dipole (through the same `kappa_of_contrast`).
     pub fn dipole_kappa(&self, chi: Option<f64>) -> f64 {
         match chi {
-            // κ_l = −3lχ / (2l + 1 + (l − 1)χ) at l = 1, as the one-world path writes it.
-            Some(chi) => {
-                let l = 1.0;
-                -3.0 * l * chi / (2.0 * l + 1.0 + (l - 1.0) * chi)
-            }
+            Some(chi) => self.kappa_of_contrast(chi)[0],
             None => self.kappa()[0],
         }
     }

@@ -202,7 +202,7 @@ impl<const M: usize> MeasurementModel<M> {
     }
 
     /// κ_l = −3lχ / (2l + 1 + (l − 1)χ) for l = 1..L.
-    fn kappa_of_contrast(&self, chi: f64) -> [f64; MAX_MULTIPOLE_ORDER] {
+    pub(super) fn kappa_of_contrast(&self, chi: f64) -> [f64; MAX_MULTIPOLE_ORDER] {
         let mut kappa = [0.0; MAX_MULTIPOLE_ORDER];
         for (l, k) in kappa.iter_mut().enumerate().take(self.order) {
             let l = (l + 1) as f64;
