@@ -112,9 +112,65 @@ pub fn read_experiment(
 /// Every error names the file, line and column.
 pub struct CsvRows<'a, R: Read = &'a [u8]> {
     path: &'a Path,
-    reader: csv::Reader<R>,
+    reader: csv::Reader<Recent<R>>,
     columns: Vec<String>,
     record: csv::ByteRecord,
+}
+
+/// Bytes of the CSV text a [`Recent`] keeps: far more than the CSV reader reads ahead (8 KiB)
+/// plus a row.
+const RECENT_BYTES: usize = 64 << 10;
+
+/// A reader that keeps the last bytes it has handed to the CSV reader, so that a row's line
+/// can be told from where the CSV reader began to read it. That is the end of the row before,
+/// which may still be followed by the '\n' of a "\r\n" and by blank lines: the CSV reader
+/// counts those lines into the row before, so its own line for a row of a CRLF file, or after
+/// a blank line, is too early.
+struct Recent<R> {
+    inner: R,
+    /// The last bytes handed on (from `RECENT_BYTES` to twice that many).
+    kept: Vec<u8>,
+    /// The offset in the text of `kept[0]`.
+    start: u64,
+}
+
+impl<R: Read> Read for Recent<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        if self.kept.len() + n > 2 * RECENT_BYTES {
+            let dropped = (self.kept.len() + n - RECENT_BYTES).min(self.kept.len());
+            self.kept.drain(..dropped);
+            self.start += dropped as u64;
+        }
+        self.kept.extend_from_slice(&buf[..n]);
+        Ok(n)
+    }
+}
+
+impl<R> Recent<R> {
+    fn new(inner: R) -> Self {
+        Self {
+            inner,
+            kept: Vec::new(),
+            start: 0,
+        }
+    }
+
+    /// The line breaks ('\n') in the run of line-break bytes ('\r', '\n') at `offset`: the
+    /// lines between where the CSV reader began a row and the row itself. 0 when those bytes
+    /// are no longer kept.
+    fn line_breaks_at(&self, offset: u64) -> usize {
+        let Some(from) = offset.checked_sub(self.start) else {
+            return 0;
+        };
+        self.kept
+            .get(from as usize..)
+            .unwrap_or_default()
+            .iter()
+            .take_while(|b| matches!(b, b'\r' | b'\n'))
+            .filter(|b| **b == b'\n')
+            .count()
+    }
 }
 
 /// One cell of a data row.
@@ -147,10 +203,10 @@ impl<'a, R: Read> CsvRows<'a, R> {
         // by the reader, which would copy every record to trim it.
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(true)
-            .from_reader(text);
+            .from_reader(Recent::new(text));
         let headers = reader
             .byte_headers()
-            .map_err(|e| csv_error(path, e))?
+            .map_err(|e| csv_error(path, 0, e))?
             .clone();
         if headers.is_empty() || (headers.len() == 1 && headers[0].trim_ascii().is_empty()) {
             return Err(InputError::at(
@@ -194,16 +250,18 @@ impl<'a, R: Read> CsvRows<'a, R> {
     /// The next data row, or `None` after the last; a row whose length differs from the
     /// header's is an error.
     pub fn next_row(&mut self) -> Result<Option<CsvRow<'_>>, InputError> {
-        if !self
-            .reader
-            .read_byte_record(&mut self.record)
-            .map_err(|e| csv_error(self.path, e))?
-        {
+        let read = self.reader.read_byte_record(&mut self.record);
+        // The CSV reader's line is where it began to read the row (see `Recent`).
+        let skipped = |position: Option<&csv::Position>| {
+            position.map_or(0, |p| self.reader.get_ref().line_breaks_at(p.byte()))
+        };
+        if !read.map_err(|e| csv_error(self.path, skipped(e.position()), e))? {
             return Ok(None);
         }
+        let position = self.record.position();
         Ok(Some(CsvRow {
             path: self.path,
-            line: self.record.position().map_or(0, |p| p.line() as usize),
+            line: skipped(position) + position.map_or(0, |p| p.line() as usize),
             record: &self.record,
             text: std::str::from_utf8(self.record.as_slice()).ok(),
         }))
@@ -255,9 +313,10 @@ impl<'r> CsvRow<'r> {
     }
 }
 
-/// A CSV syntax error (such as a ragged row) at its line.
-fn csv_error(path: &Path, e: csv::Error) -> InputError {
-    let line = e.position().map_or(1, |p| p.line() as usize);
+/// A CSV syntax error (such as a ragged row) at its line, `skipped` lines after the one the
+/// CSV reader gives.
+fn csv_error(path: &Path, skipped: usize, e: csv::Error) -> InputError {
+    let line = skipped + e.position().map_or(1, |p| p.line() as usize);
     let message = match e.kind() {
         csv::ErrorKind::UnequalLengths {
             expected_len, len, ..
@@ -1074,6 +1133,51 @@ mod tests {
         assert!(rows.next_row().unwrap().is_none());
         // A header of whitespace alone is an empty file.
         assert!(CsvRows::new(path, " \t \n1\n".as_bytes()).is_err());
+    }
+
+    /// A row's line is the line it is on, in a CRLF file and after blank lines too (the CSV
+    /// reader alone counts the "\n" of a "\r\n" and the blank lines into the row before, and
+    /// named line 1 for the first row of a CRLF file).
+    #[test]
+    fn a_row_is_named_by_its_own_line() {
+        let path = Path::new("lines.csv");
+        let lines_of = |text: &str| -> Vec<usize> {
+            let mut rows = CsvRows::new(path, text.as_bytes()).unwrap();
+            let mut lines = Vec::new();
+            while let Some(row) = rows.next_row().unwrap() {
+                lines.push(row.line());
+            }
+            lines
+        };
+        assert_eq!(lines_of("t,v\n1,2\n3,4\n"), [2, 3]);
+        assert_eq!(lines_of("t,v\r\n1,2\r\n3,4\r\n"), [2, 3]);
+        assert_eq!(lines_of("t,v\r\n1,2\r\n3,4"), [2, 3]);
+        assert_eq!(lines_of("t,v\n\n1,2\n\n\n3,4\n"), [3, 6]);
+        assert_eq!(lines_of("t,v\r\n\r\n1,2\r\n\n\r\n3,4\r\n"), [3, 6]);
+        // A quoted cell's line break belongs to its row; the next row is on the line after.
+        assert_eq!(lines_of("t,v\r\n1,\"a\r\nb\"\r\n3,4\r\n"), [2, 4]);
+        // A ragged row and a bad cell are named at their own lines.
+        let ragged = CsvRows::new(path, "t,v\r\n1,2\r\n\r\n3\r\n".as_bytes())
+            .and_then(|mut rows| {
+                rows.next_row()?;
+                rows.next_row().map(|_| ())
+            })
+            .unwrap_err();
+        assert_eq!(
+            ragged.to_string(),
+            "lines.csv:4:1: ragged row: 1 fields where the header has 2"
+        );
+        let mut rows = CsvRows::new(path, "t,v\r\n1,2\r\n3,x\r\n".as_bytes()).unwrap();
+        rows.next_row().unwrap();
+        let row = rows.next_row().unwrap().unwrap();
+        assert_eq!(row.error(1, "bad").to_string(), "lines.csv:3:2: bad");
+        // Far into a long CRLF file (the reader keeps only its last bytes).
+        let long: String = std::iter::once("t,v\r\n".to_string())
+            .chain((0..20_000).map(|k| format!("{k},{k}\r\n")))
+            .collect();
+        let lines = lines_of(&long);
+        assert_eq!(lines.len(), 20_000);
+        assert!(lines.iter().enumerate().all(|(k, line)| *line == k + 2));
     }
 
     /// A record is checked for UTF-8 once; a record with an invalid byte in one cell still

@@ -708,6 +708,42 @@ fn a_simulation_too_long_to_write_is_an_error() {
     assert_simulate_error(&path, "scenario.toml:22:", "would give 10000000001 rows");
 }
 
+/// A spreadsheet's CRLF line ends and blank lines do not shift the line an error names: the
+/// CSV reader alone named line 2 for a bad cell on line 3 of a CRLF file (it counts the "\n"
+/// of a "\r\n", and any blank lines, into the row before). Both readings of the CSV: checked
+/// before the bank runs, and read ahead by the single filter.
+#[test]
+fn crlf_line_ends_and_blank_lines_keep_the_lines_of_errors() {
+    let bad = "0.01,0.04,0,0.0074,abc,0.0060\n";
+    for search in [None, Some("off")] {
+        for (content, line) in [
+            (format!("{HEADER}{ROW0}{bad}"), 3),
+            (format!("{HEADER}{ROW0}{bad}").replace('\n', "\r\n"), 3),
+            (format!("{HEADER}\n{ROW0}\n\n{bad}"), 6),
+            (
+                format!("{HEADER}\n{ROW0}\n\n{bad}").replace('\n', "\r\n"),
+                6,
+            ),
+            (format!("{HEADER}{ROW0}\r\n0.01,0.04,0\r\n"), 4),
+        ] {
+            let dir = tempfile::tempdir().unwrap();
+            let filter = search.map(|search| format!("[filter]\nsearch = \"{search}\""));
+            let replacements: Vec<(&str, &str)> =
+                filter.iter().map(|f| ("[filter]", f.as_str())).collect();
+            let path = scenario(dir.path(), &replacements);
+            let csv = dir.path().join("data.csv");
+            std::fs::write(&csv, &content).unwrap();
+            let output = run_on(dir.path(), &path, &csv, &[]);
+            let stderr = String::from_utf8_lossy(&output.stderr);
+            assert_eq!(output.status.code(), Some(2), "{content:?}: {stderr}");
+            assert!(
+                stderr.contains(&format!("data.csv:{line}:")),
+                "{search:?}, {content:?}: expected line {line} in {stderr}"
+            );
+        }
+    }
+}
+
 #[test]
 fn a_byte_order_mark_and_crlf_line_ends_are_accepted() {
     let dir = tempfile::tempdir().unwrap();
