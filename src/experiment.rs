@@ -128,21 +128,22 @@ const RECENT_BYTES: usize = 64 << 10;
 /// a blank line, is too early.
 struct Recent<R> {
     inner: R,
-    /// The last bytes handed on (from `RECENT_BYTES` to twice that many).
-    kept: Vec<u8>,
-    /// The offset in the text of `kept[0]`.
-    start: u64,
+    /// The last `RECENT_BYTES` bytes handed on, byte i of the text at i mod `RECENT_BYTES`.
+    ring: Box<[u8]>,
+    /// Bytes handed on so far.
+    end: u64,
 }
 
 impl<R: Read> Read for Recent<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
-        if self.kept.len() + n > 2 * RECENT_BYTES {
-            let dropped = (self.kept.len() + n - RECENT_BYTES).min(self.kept.len());
-            self.kept.drain(..dropped);
-            self.start += dropped as u64;
-        }
-        self.kept.extend_from_slice(&buf[..n]);
+        // Only the last RECENT_BYTES of what was read can stay.
+        let kept = &buf[n.saturating_sub(RECENT_BYTES)..n];
+        let start = (self.end + (n - kept.len()) as u64) as usize % RECENT_BYTES;
+        let (first, second) = kept.split_at(kept.len().min(RECENT_BYTES - start));
+        self.ring[start..start + first.len()].copy_from_slice(first);
+        self.ring[..second.len()].copy_from_slice(second);
+        self.end += n as u64;
         Ok(n)
     }
 }
@@ -151,8 +152,8 @@ impl<R> Recent<R> {
     fn new(inner: R) -> Self {
         Self {
             inner,
-            kept: Vec::new(),
-            start: 0,
+            ring: vec![0; RECENT_BYTES].into_boxed_slice(),
+            end: 0,
         }
     }
 
@@ -160,15 +161,13 @@ impl<R> Recent<R> {
     /// lines between where the CSV reader began a row and the row itself. 0 when those bytes
     /// are no longer kept.
     fn line_breaks_at(&self, offset: u64) -> usize {
-        let Some(from) = offset.checked_sub(self.start) else {
+        if offset + (RECENT_BYTES as u64) < self.end {
             return 0;
-        };
-        self.kept
-            .get(from as usize..)
-            .unwrap_or_default()
-            .iter()
+        }
+        (offset..self.end)
+            .map(|i| self.ring[i as usize % RECENT_BYTES])
             .take_while(|b| matches!(b, b'\r' | b'\n'))
-            .filter(|b| **b == b'\n')
+            .filter(|b| *b == b'\n')
             .count()
     }
 }
@@ -1178,6 +1177,49 @@ mod tests {
         let lines = lines_of(&long);
         assert_eq!(lines.len(), 20_000);
         assert!(lines.iter().enumerate().all(|(k, line)| *line == k + 2));
+    }
+
+    /// `Recent` keeps the last RECENT_BYTES bytes it read, whatever the sizes of the reads
+    /// (larger than its ring too), and counts the line breaks at an offset it still keeps.
+    #[test]
+    fn recent_keeps_the_last_bytes_it_read() {
+        let text: Vec<u8> = (0..300_000u32)
+            .map(|i| match i % 7 {
+                0 | 2 => b'\n',
+                1 | 4 => b'\r',
+                _ => b'a',
+            })
+            .collect();
+        // The line breaks in the run of '\r' and '\n' at `offset`, among the first `read` bytes.
+        let expected = |offset: usize, read: usize| {
+            text[offset..read]
+                .iter()
+                .take_while(|b| matches!(b, b'\r' | b'\n'))
+                .filter(|b| **b == b'\n')
+                .count()
+        };
+        let mut recent = Recent::new(text.as_slice());
+        let mut read = 0;
+        for size in [1, 7, 8192, 100_000, 3, 65_536, 70_000, 1 << 20]
+            .iter()
+            .cycle()
+        {
+            let mut buf = vec![0; *size];
+            let n = recent.read(&mut buf).unwrap();
+            assert_eq!(&buf[..n], &text[read..read + n]);
+            read += n;
+            let oldest = read.saturating_sub(RECENT_BYTES);
+            for offset in (oldest..read).step_by(997).chain([oldest, read - n, read]) {
+                let at = recent.line_breaks_at(offset as u64);
+                assert_eq!(at, expected(offset, read), "offset {offset} of {read}");
+            }
+            if n == 0 {
+                break;
+            }
+        }
+        assert_eq!(read, text.len());
+        // An offset the ring no longer holds counts nothing.
+        assert_eq!(recent.line_breaks_at(0), 0);
     }
 
     /// A record is checked for UTF-8 once; a record with an invalid byte in one cell still
