@@ -79,6 +79,82 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     }
 }
 
+/// Angles [`sin_cos_lanes`] takes at once: the 2N + 1 sigma points of a state of up to seven
+/// entries, and a lane to spare.
+pub const SIN_COS_LANES: usize = 16;
+
+/// (sin, cos) of every angle of `x` into `sin` and `cos`: lane by lane the numbers of
+/// [`sin_cos`], to the bit. The reduction and the series run over all the lanes in plain loops,
+/// compiled for AVX2 (four lanes to an instruction) where the CPU has it; a lane [`sin_cos`]
+/// treats apart (zero, NaN, beyond [`REDUCED_RANGE`]) is then made by it.
+pub fn sin_cos_lanes(
+    x: &[f64; SIN_COS_LANES],
+    sin: &mut [f64; SIN_COS_LANES],
+    cos: &mut [f64; SIN_COS_LANES],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above), the one feature the function enables.
+        return unsafe { sin_cos_lanes_avx2(x, sin, cos) };
+    }
+    sin_cos_each_lane(x, sin, cos)
+}
+
+/// [`sin_cos_each_lane`] compiled for AVX2. No FMA is enabled, and Rust never fuses a multiply
+/// and an add on its own, so the numbers are those of [`sin_cos`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sin_cos_lanes_avx2(
+    x: &[f64; SIN_COS_LANES],
+    sin: &mut [f64; SIN_COS_LANES],
+    cos: &mut [f64; SIN_COS_LANES],
+) {
+    sin_cos_each_lane(x, sin, cos)
+}
+
+/// The operations of [`sin_cos`], in its order, one loop over the lanes at a time. The
+/// quadrant k mod 4 is taken as k − 4⌊k/4⌋, exact for the integer k (|k| < 2²⁰), which equals
+/// `(k as i64) & 3` and keeps the loop free of conversions to integers.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // The loops index several lane arrays in step.
+fn sin_cos_each_lane(
+    x: &[f64; SIN_COS_LANES],
+    sin: &mut [f64; SIN_COS_LANES],
+    cos: &mut [f64; SIN_COS_LANES],
+) {
+    let mut quadrant = [0.0; SIN_COS_LANES];
+    for l in 0..SIN_COS_LANES {
+        let k = (x[l] * FRAC_2_PI + ROUNDER) - ROUNDER;
+        let r = ((x[l] - k * PIO2_HIGH) - k * PIO2_MID) - k * PIO2_LOW;
+        let z = r * r;
+        let z2 = z * z;
+        let z4 = z2 * z2;
+        sin[l] = r + r * z * estrin(&SIN, z, z2, z4);
+        cos[l] = (1.0 - 0.5 * z) + z2 * estrin(&COS, z, z2, z4);
+        quadrant[l] = k - 4.0 * (k * 0.25).floor();
+    }
+    // Quadrant 0: (s, c); 1: (c, −s); 2: (−s, −c); 3: (−c, s), as selections the vector units
+    // make without branches.
+    for l in 0..SIN_COS_LANES {
+        let (s, c, q) = (sin[l], cos[l], quadrant[l]);
+        let odd = q == 1.0 || q == 3.0;
+        let (a, b) = (if odd { c } else { s }, if odd { s } else { c });
+        sin[l] = if q >= 2.0 { -a } else { a };
+        cos[l] = if q == 1.0 || q == 2.0 { -b } else { b };
+    }
+    let mut special = false;
+    for l in 0..SIN_COS_LANES {
+        special |= x[l].is_nan() | (x[l].abs() > REDUCED_RANGE) | (x[l] == 0.0);
+    }
+    if special {
+        for l in 0..SIN_COS_LANES {
+            if x[l].is_nan() || x[l].abs() > REDUCED_RANGE || x[l] == 0.0 {
+                (sin[l], cos[l]) = sin_cos(x[l]);
+            }
+        }
+    }
+}
+
 /// The point at distance `d` and bearing `theta`: (d cos θ, d sin θ), through [`sin_cos`].
 #[inline]
 pub fn polar_point(d: f64, theta: f64) -> Vector2<f64> {
@@ -96,6 +172,60 @@ pub fn rotation(angle: f64) -> Rotation2<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    type Lanes = [f64; SIN_COS_LANES];
+
+    /// Every lane of `sin_cos_lanes` is `sin_cos` of its angle, to the bit, portable and AVX2:
+    /// angles at every quadrant and near its edges, tiny and large ones, and the special lanes.
+    #[test]
+    fn the_lanes_are_sin_cos_to_the_bit() {
+        use std::f64::consts::PI;
+        let mut angles: Vec<f64> = vec![
+            0.0,
+            -0.0,
+            f64::NAN,
+            f64::INFINITY,
+            -f64::INFINITY,
+            REDUCED_RANGE,
+            -REDUCED_RANGE,
+            2.0 * REDUCED_RANGE,
+            1e-300,
+            -1e-300,
+            f64::MIN_POSITIVE,
+        ];
+        for k in -16..=16 {
+            let edge = f64::from(k) * FRAC_PI_4_EDGE;
+            angles.extend([edge, edge.next_up(), edge.next_down()]);
+        }
+        // A fixed walk through ±4π and beyond, the angles a filter meets.
+        let mut a = 0.123_456_789_f64;
+        for i in 0..4_000 {
+            a = (a * 7.317 + 0.61).rem_euclid(8.0 * PI) - 4.0 * PI;
+            angles.push(if i % 50 == 0 { a * 1e4 } else { a });
+        }
+        let check = |run: &dyn Fn(&Lanes, &mut Lanes, &mut Lanes)| {
+            for chunk in angles.chunks(SIN_COS_LANES) {
+                let mut x = [0.3; SIN_COS_LANES];
+                x[..chunk.len()].copy_from_slice(chunk);
+                let (mut sin, mut cos) = ([0.0; SIN_COS_LANES], [0.0; SIN_COS_LANES]);
+                run(&x, &mut sin, &mut cos);
+                for l in 0..SIN_COS_LANES {
+                    let (s, c) = sin_cos(x[l]);
+                    assert_eq!(
+                        (sin[l].to_bits(), cos[l].to_bits()),
+                        (s.to_bits(), c.to_bits()),
+                        "angle {:e}",
+                        x[l]
+                    );
+                }
+            }
+        };
+        check(&|x, s, c| sin_cos_each_lane(x, s, c));
+        check(&|x, s, c| sin_cos_lanes(x, s, c));
+    }
+
+    /// Multiples of π/4: where the reduction's quadrant changes.
+    const FRAC_PI_4_EDGE: f64 = std::f64::consts::FRAC_PI_4;
 
     #[test]
     fn quadrants_and_signed_zero() {
