@@ -253,7 +253,7 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
         sphere_step(x, o, u, dt, sin_cos(x[o + 1]))
     }
 
-    /// The sigma points along the radius's column (and the contrast's) keep the centre's θ.
+    /// The sines and cosines of θ at all the sigma points are made at once, in lanes.
     fn propagate_sigma(
         &self,
         center: &SVector<f64, N>,
@@ -339,8 +339,7 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
         corner_step(x, u, dt, sin_cos(x[w + 2]), sin_cos(x[o + 1]))
     }
 
-    /// The sigma points along the object's columns keep the centre's θc, and those along the
-    /// radius's column (and the contrast's) its θ too.
+    /// The sines and cosines of θc and θ at all the sigma points are made at once, in lanes.
     fn propagate_sigma(
         &self,
         center: &SVector<f64, N>,
