@@ -275,11 +275,10 @@ fn the_sphere_s_batch_of_sigma_points_changes_no_bit() {
     check::<4>(&SPHERE_CHI);
 }
 
-/// The process model's sines and cosines, made for all the sigma points at once in lanes
-/// (`trig::sin_cos_lanes`), give the same numbers, to the bit, as propagating every sigma point
-/// on its own, for each scene (with and without χ): the points along the later columns keep the
-/// centre's θc and θ, those along the earlier ones do not. The control turns and the sphere is
-/// near, so that every term of the Euler step counts.
+/// The shared trigonometry of the process model gives the same numbers, to the bit, as
+/// propagating every sigma point on its own, for each scene (with and without χ): the points
+/// along the later columns keep the centre's θc and θ, those along the earlier ones do not. The
+/// control turns and the sphere is near, so that every term of the Euler step counts.
 #[test]
 fn shared_sines_in_the_process_model_change_no_bit() {
     use elocate::filter::System;

@@ -10,7 +10,7 @@ use super::domain::{MIN_DISTANCE, probe_reach, project_sphere, project_walls, sp
 use crate::filter::{System, observe_each, propagate_each};
 use crate::model::batch::{DipoleWorlds, LANES};
 use crate::model::motion::{corner_euler_step, sphere_euler_step};
-use crate::model::trig::{SIN_COS_LANES, polar_point, rotation, sin_cos, sin_cos_lanes};
+use crate::model::trig::{polar_point, rotation, sin_cos};
 use crate::model::{Corner, MeasurementModel, Pose, wrap_angle};
 use crate::world::{Background, Foreground, StaticWorld, polar_at};
 use nalgebra::{SMatrix, SVector};
@@ -68,45 +68,31 @@ fn same_walls(a: &Corner, b: &Corner) -> bool {
         && a.theta_c.to_bits() == b.theta_c.to_bits()
 }
 
-/// The sines and cosines of state `i`'s angle at the 2N + 1 sigma points (the centre, then the
-/// columns of `plus` and of `minus`), as [`sin_cos`] gives them, in lanes 0 to 2N; `None` for
-/// more points than [`SIN_COS_LANES`].
-#[allow(clippy::type_complexity)]
-fn sigma_sin_cos<const N: usize>(
-    i: usize,
-    center: &SVector<f64, N>,
-    plus: &SMatrix<f64, N, N>,
-    minus: &SMatrix<f64, N, N>,
-) -> Option<([f64; SIN_COS_LANES], [f64; SIN_COS_LANES])> {
-    if 2 * N + 1 > SIN_COS_LANES {
-        return None;
-    }
-    // The lanes past the last point repeat the centre.
-    let mut angles = [center[i]; SIN_COS_LANES];
-    for c in 0..N {
-        angles[1 + c] = plus[(i, c)];
-        angles[1 + N + c] = minus[(i, c)];
-    }
-    let (mut sin, mut cos) = ([0.0; SIN_COS_LANES], [0.0; SIN_COS_LANES]);
-    sin_cos_lanes(&angles, &mut sin, &mut cos);
-    Some((sin, cos))
+/// An angle's sine and cosine, reused for any angle equal to it to the bit: sigma points along
+/// the columns of a lower Cholesky factor keep the centre's earlier states exactly, so they
+/// share its trigonometry.
+#[derive(Debug, Clone, Copy)]
+struct SharedSinCos {
+    angle: f64,
+    sin_cos: (f64, f64),
 }
 
-/// `step` at the sigma points (as [`propagate_each`]), given each point's lane of
-/// [`sigma_sin_cos`].
-fn propagate_lanes<const N: usize>(
-    center: &SVector<f64, N>,
-    plus: &SMatrix<f64, N, N>,
-    minus: &SMatrix<f64, N, N>,
-    step: impl Fn(&SVector<f64, N>, usize) -> SVector<f64, N>,
-) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
-    let x0 = step(center, 0);
-    let (mut xp, mut xm) = (SMatrix::<f64, N, N>::zeros(), SMatrix::<f64, N, N>::zeros());
-    for c in 0..N {
-        xp.set_column(c, &step(&plus.column(c).into_owned(), 1 + c));
-        xm.set_column(c, &step(&minus.column(c).into_owned(), 1 + N + c));
+impl SharedSinCos {
+    fn new(angle: f64) -> Self {
+        Self {
+            angle,
+            sin_cos: sin_cos(angle),
+        }
     }
-    (x0, xp, xm)
+
+    /// (sin, cos) of `angle`: the shared ones if it is the same angle to the bit.
+    fn of(&self, angle: f64) -> (f64, f64) {
+        if angle.to_bits() == self.angle.to_bits() {
+            self.sin_cos
+        } else {
+            sin_cos(angle)
+        }
+    }
 }
 
 /// h at the sigma points (the centre, then the columns of `plus` and of `minus`) of a dipole
@@ -135,26 +121,24 @@ fn observe_dipole_lanes<const N: usize, const M: usize>(
         }
     };
     let o = scene.object;
-    let (bearing_sin, bearing_cos) = sigma_sin_cos(o + 1, center, plus, minus)?;
-    let heading = match scene.walls {
-        Some(w) => Some((w, sigma_sin_cos(w + 2, center, plus, minus)?)),
-        None => None,
-    };
+    let bearing = SharedSinCos::new(center[o + 1]);
+    let heading = scene.walls.map(|w| (w, SharedSinCos::new(center[w + 2])));
     let mut worlds = DipoleWorlds::zeroed(count, heading.is_some());
     for l in 0..LANES {
         // The padding lanes repeat the centre.
-        let p = if l < count { l } else { 0 };
-        let x = point(p);
+        let x = point(if l < count { l } else { 0 });
         // The sphere as `Sphere::from_polar` places it.
-        worlds.center_x[l] = x[o] * bearing_cos[p];
-        worlds.center_y[l] = x[o] * bearing_sin[p];
+        let (sin, cos) = bearing.of(x[o + 1]);
+        worlds.center_x[l] = x[o] * cos;
+        worlds.center_y[l] = x[o] * sin;
         worlds.radius[l] = x[o + 2];
         worlds.kappa[l] = model.dipole_kappa(scene.chi(x.as_slice()));
-        if let (Some((w, (sin, cos))), Some(walls)) = (&heading, worlds.walls.as_mut()) {
+        if let (Some((w, heading)), Some(walls)) = (&heading, worlds.walls.as_mut()) {
+            let (sin, cos) = heading.of(x[w + 2]);
             walls.dx[l] = x[*w];
             walls.dy[l] = x[w + 1];
-            walls.cos[l] = cos[p];
-            walls.sin[l] = sin[p];
+            walls.cos[l] = cos;
+            walls.sin[l] = sin;
         }
     }
     let currents = model.dipole_currents(&worlds)?;
@@ -253,7 +237,7 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
         sphere_step(x, o, u, dt, sin_cos(x[o + 1]))
     }
 
-    /// The sines and cosines of θ at all the sigma points are made at once, in lanes.
+    /// The sigma points along the radius's column (and the contrast's) keep the centre's θ.
     fn propagate_sigma(
         &self,
         center: &SVector<f64, N>,
@@ -263,13 +247,9 @@ impl<const N: usize, const M: usize> System<N, M> for SphereSystem<M> {
         dt: f64,
     ) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
         let o = SPHERE_OBJECT;
-        let Some((sin, cos)) = sigma_sin_cos(o + 1, center, plus, minus) else {
-            return propagate_each(center, plus, minus, |x| {
-                sphere_step(x, o, u, dt, sin_cos(x[o + 1]))
-            });
-        };
-        propagate_lanes(center, plus, minus, |x, p| {
-            sphere_step(x, o, u, dt, (sin[p], cos[p]))
+        let bearing = SharedSinCos::new(center[o + 1]);
+        propagate_each(center, plus, minus, |x| {
+            sphere_step(x, o, u, dt, bearing.of(x[o + 1]))
         })
     }
 
@@ -339,7 +319,8 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
         corner_step(x, u, dt, sin_cos(x[w + 2]), sin_cos(x[o + 1]))
     }
 
-    /// The sines and cosines of θc and θ at all the sigma points are made at once, in lanes.
+    /// The sigma points along the object's columns keep the centre's θc, and those along the
+    /// radius's column (and the contrast's) its θ too.
     fn propagate_sigma(
         &self,
         center: &SVector<f64, N>,
@@ -349,17 +330,10 @@ impl<const N: usize, const M: usize> System<N, M> for CornerSystem<M> {
         dt: f64,
     ) -> (SVector<f64, N>, SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
         let (w, o) = (CORNER_WALLS, CORNER_OBJECT);
-        let (Some(heading), Some(bearing)) = (
-            sigma_sin_cos(w + 2, center, plus, minus),
-            sigma_sin_cos(o + 1, center, plus, minus),
-        ) else {
-            return propagate_each(center, plus, minus, |x| {
-                corner_step(x, u, dt, sin_cos(x[w + 2]), sin_cos(x[o + 1]))
-            });
-        };
-        propagate_lanes(center, plus, minus, |x, p| {
-            let (heading, bearing) = ((heading.0[p], heading.1[p]), (bearing.0[p], bearing.1[p]));
-            corner_step(x, u, dt, heading, bearing)
+        let heading = SharedSinCos::new(center[w + 2]);
+        let bearing = SharedSinCos::new(center[o + 1]);
+        propagate_each(center, plus, minus, |x| {
+            corner_step(x, u, dt, heading.of(x[w + 2]), bearing.of(x[o + 1]))
         })
     }
 
