@@ -9,6 +9,7 @@
 use crate::error::{Error, InputError, Location};
 use crate::model::MAX_RECEIVERS;
 use nalgebra::SVector;
+use std::collections::VecDeque;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
@@ -125,25 +126,53 @@ const RECENT_BYTES: usize = 64 << 10;
 /// can be told from where the CSV reader began to read it. That is the end of the row before,
 /// which may still be followed by the '\n' of a "\r\n" and by blank lines: the CSV reader
 /// counts those lines into the row before, so its own line for a row of a CRLF file, or after
-/// a blank line, is too early.
+/// a blank line, is too early. The CSV reader also ends a row at a lone '\r' (a line end of
+/// old Mac exports) without counting a line, so the lone '\r's are counted here.
 struct Recent<R> {
     inner: R,
     /// The last `RECENT_BYTES` bytes handed on, byte i of the text at i mod `RECENT_BYTES`.
     ring: Box<[u8]>,
     /// Bytes handed on so far.
     end: u64,
+    /// The lone '\r's (not followed by '\n') among the bytes handed on, but for a '\r' that is
+    /// the last of them (what follows it is not read yet).
+    lone_returns: u64,
+    /// Where the lone '\r's among the kept bytes are, in order.
+    lone_at: VecDeque<u64>,
+}
+
+/// Whether `byte` ends a line on its own, followed by `next`: a '\r' not followed by '\n'.
+fn lone_return(byte: u8, next: u8) -> bool {
+    byte == b'\r' && next != b'\n'
 }
 
 impl<R: Read> Read for Recent<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
+        let read = &buf[..n];
+        let before = self.lone_at.len();
+        // A '\r' that ended the last read is lone unless this one starts with '\n'.
+        if let (Some(&first), Some(last)) = (read.first(), self.end.checked_sub(1))
+            && lone_return(self.ring[last as usize % RECENT_BYTES], first)
+        {
+            self.lone_at.push_back(last);
+        }
+        let end = self.end;
+        let lone = memchr::memchr_iter(b'\r', read)
+            .filter(|&i| read.get(i + 1).is_some_and(|&next| next != b'\n'));
+        self.lone_at.extend(lone.map(|i| end + i as u64));
+        self.lone_returns += (self.lone_at.len() - before) as u64;
         // Only the last RECENT_BYTES of what was read can stay.
-        let kept = &buf[n.saturating_sub(RECENT_BYTES)..n];
+        let kept = &read[n.saturating_sub(RECENT_BYTES)..];
         let start = (self.end + (n - kept.len()) as u64) as usize % RECENT_BYTES;
         let (first, second) = kept.split_at(kept.len().min(RECENT_BYTES - start));
         self.ring[start..start + first.len()].copy_from_slice(first);
         self.ring[..second.len()].copy_from_slice(second);
         self.end += n as u64;
+        let oldest = self.end.saturating_sub(RECENT_BYTES as u64);
+        while self.lone_at.front().is_some_and(|&at| at < oldest) {
+            self.lone_at.pop_front();
+        }
         Ok(n)
     }
 }
@@ -154,21 +183,26 @@ impl<R> Recent<R> {
             inner,
             ring: vec![0; RECENT_BYTES].into_boxed_slice(),
             end: 0,
+            lone_returns: 0,
+            lone_at: VecDeque::new(),
         }
     }
 
-    /// The line breaks ('\n') in the run of line-break bytes ('\r', '\n') at `offset`: the
-    /// lines between where the CSV reader began a row and the row itself. 0 when those bytes
-    /// are no longer kept.
-    fn line_breaks_at(&self, offset: u64) -> usize {
+    /// The lines the CSV reader leaves out before a row it began to read at `offset`: the
+    /// '\n's in the run of line-break bytes ('\r', '\n') there, and every lone '\r' before the
+    /// row's first byte. When the ring no longer holds `offset` (a row longer than the ring),
+    /// the run counts nothing and the lone '\r's are those read so far.
+    fn lines_left_out(&self, offset: u64) -> usize {
         if offset + (RECENT_BYTES as u64) < self.end {
-            return 0;
+            return self.lone_returns as usize;
         }
-        (offset..self.end)
-            .map(|i| self.ring[i as usize % RECENT_BYTES])
-            .take_while(|b| matches!(b, b'\r' | b'\n'))
-            .filter(|b| *b == b'\n')
-            .count()
+        let byte = |i: u64| self.ring[i as usize % RECENT_BYTES];
+        let run = (offset..self.end).take_while(|&i| matches!(byte(i), b'\r' | b'\n'));
+        let newlines = run.clone().filter(|&i| byte(i) == b'\n').count();
+        let row = offset + run.count() as u64;
+        // The lone '\r's from the row's first byte on are all still kept.
+        let after = self.lone_at.len() - self.lone_at.partition_point(|&at| at < row);
+        newlines + (self.lone_returns as usize - after)
     }
 }
 
@@ -252,7 +286,7 @@ impl<'a, R: Read> CsvRows<'a, R> {
         let read = self.reader.read_byte_record(&mut self.record);
         // The CSV reader's line is where it began to read the row (see `Recent`).
         let skipped = |position: Option<&csv::Position>| {
-            position.map_or(0, |p| self.reader.get_ref().line_breaks_at(p.byte()))
+            position.map_or(0, |p| self.reader.get_ref().lines_left_out(p.byte()))
         };
         if !read.map_err(|e| csv_error(self.path, skipped(e.position()), e))? {
             return Ok(None);
@@ -1155,6 +1189,11 @@ mod tests {
         assert_eq!(lines_of("t,v\r\n\r\n1,2\r\n\n\r\n3,4\r\n"), [3, 6]);
         // A quoted cell's line break belongs to its row; the next row is on the line after.
         assert_eq!(lines_of("t,v\r\n1,\"a\r\nb\"\r\n3,4\r\n"), [2, 4]);
+        // A lone '\r' ends a line too (old Mac exports), alone or mixed with the others.
+        assert_eq!(lines_of("t,v\r1,2\r3,4\r"), [2, 3]);
+        assert_eq!(lines_of("t,v\r\r1,2\r\r\r3,4"), [3, 6]);
+        assert_eq!(lines_of("t,v\r\n1,2\r3,4\n5,6\r\n\r7,8\n"), [2, 3, 4, 6]);
+        assert_eq!(lines_of("t,v\r1,\"a\rb\"\r3,4\r"), [2, 4]);
         // A ragged row and a bad cell are named at their own lines.
         let ragged = CsvRows::new(path, "t,v\r\n1,2\r\n\r\n3\r\n".as_bytes())
             .and_then(|mut rows| {
@@ -1177,26 +1216,55 @@ mod tests {
         let lines = lines_of(&long);
         assert_eq!(lines.len(), 20_000);
         assert!(lines.iter().enumerate().all(|(k, line)| *line == k + 2));
+        // And far into a long file whose lines end in a lone '\r', with a ragged row at its end.
+        let long: String = std::iter::once("t,v\r".to_string())
+            .chain((0..20_000).map(|k| format!("{k},{k}\r")))
+            .collect();
+        let lines = lines_of(&long);
+        assert_eq!(lines.len(), 20_000);
+        assert!(lines.iter().enumerate().all(|(k, line)| *line == k + 2));
+        let ragged = CsvRows::new(path, format!("{long}\r5\r").as_bytes())
+            .and_then(|mut rows| {
+                while rows.next_row()?.is_some() {}
+                Ok(())
+            })
+            .unwrap_err();
+        assert_eq!(
+            ragged.to_string(),
+            "lines.csv:20003:1: ragged row: 1 fields where the header has 2"
+        );
     }
 
     /// `Recent` keeps the last RECENT_BYTES bytes it read, whatever the sizes of the reads
-    /// (larger than its ring too), and counts the line breaks at an offset it still keeps.
+    /// (larger than its ring too), and counts the lines left out at an offset it still keeps.
     #[test]
     fn recent_keeps_the_last_bytes_it_read() {
         let text: Vec<u8> = (0..300_000u32)
             .map(|i| match i % 7 {
                 0 | 2 => b'\n',
                 1 | 4 => b'\r',
+                _ if i % 11 == 0 => b'\r',
                 _ => b'a',
             })
             .collect();
-        // The line breaks in the run of '\r' and '\n' at `offset`, among the first `read` bytes.
+        // Every lone '\r' before `row` whose next byte is among the first `read`.
+        let lone_before = |row: usize, read: usize| {
+            (0..row)
+                .filter(|&p| p + 1 < read && text[p] == b'\r' && text[p + 1] != b'\n')
+                .count()
+        };
+        // The '\n's in the run of '\r' and '\n' at `offset` and the lone '\r's before the row
+        // after that run, among the first `read` bytes.
         let expected = |offset: usize, read: usize| {
-            text[offset..read]
+            let run = text[offset..read]
                 .iter()
                 .take_while(|b| matches!(b, b'\r' | b'\n'))
+                .count();
+            let newlines = text[offset..offset + run]
+                .iter()
                 .filter(|b| **b == b'\n')
-                .count()
+                .count();
+            newlines + lone_before(offset + run, read)
         };
         let mut recent = Recent::new(text.as_slice());
         let mut read = 0;
@@ -1209,8 +1277,9 @@ mod tests {
             assert_eq!(&buf[..n], &text[read..read + n]);
             read += n;
             let oldest = read.saturating_sub(RECENT_BYTES);
-            for offset in (oldest..read).step_by(997).chain([oldest, read - n, read]) {
-                let at = recent.line_breaks_at(offset as u64);
+            let offsets = (oldest..read).step_by(997).chain([oldest, read - n, read]);
+            for offset in offsets.filter(|&offset| offset >= oldest) {
+                let at = recent.lines_left_out(offset as u64);
                 assert_eq!(at, expected(offset, read), "offset {offset} of {read}");
             }
             if n == 0 {
@@ -1218,8 +1287,12 @@ mod tests {
             }
         }
         assert_eq!(read, text.len());
-        // An offset the ring no longer holds counts nothing.
-        assert_eq!(recent.line_breaks_at(0), 0);
+        // At an offset the ring no longer holds, the run counts nothing, and every lone '\r'
+        // read so far is counted.
+        assert_eq!(
+            recent.lines_left_out(0),
+            lone_before(text.len(), text.len())
+        );
     }
 
     /// A record is checked for UTF-8 once; a record with an invalid byte in one cell still

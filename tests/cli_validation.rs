@@ -725,6 +725,13 @@ fn crlf_line_ends_and_blank_lines_keep_the_lines_of_errors() {
                 6,
             ),
             (format!("{HEADER}{ROW0}\r\n0.01,0.04,0\r\n"), 4),
+            // Lines that end in a lone '\r' (old Mac exports).
+            (format!("{HEADER}{ROW0}{bad}").replace('\n', "\r"), 3),
+            (format!("{HEADER}\n{ROW0}\n\n{bad}").replace('\n', "\r"), 6),
+            (
+                format!("{HEADER}{ROW0}0.01,0.04,0\n").replace('\n', "\r"),
+                3,
+            ),
         ] {
             let dir = tempfile::tempdir().unwrap();
             let filter = search.map(|search| format!("[filter]\nsearch = \"{search}\""));
@@ -742,6 +749,30 @@ fn crlf_line_ends_and_blank_lines_keep_the_lines_of_errors() {
             );
         }
     }
+}
+
+/// A record whose lines end in a lone '\r' reads as the same record: the same estimates.
+#[test]
+fn lone_carriage_returns_are_accepted_with_the_same_estimates() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scenario(dir.path(), &[]);
+    let original = std::fs::read_to_string(repo("fixtures/sphere.csv")).unwrap();
+    let estimates = |name: &str, text: &str| {
+        let csv = dir.path().join(format!("{name}.csv"));
+        std::fs::write(&csv, text).unwrap();
+        let out = dir.path().join(name);
+        let output = run_recorded(&path, &csv, &out, &["--no-recording"]);
+        assert_eq!(
+            output.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        std::fs::read_to_string(out.join("estimates.csv")).unwrap()
+    };
+    let lf = estimates("lf", &original);
+    assert!(lf.lines().count() > 100);
+    assert_eq!(estimates("cr", &original.replace('\n', "\r")), lf);
 }
 
 #[test]
