@@ -1209,30 +1209,27 @@ mod tests {
         rows.next_row().unwrap();
         let row = rows.next_row().unwrap().unwrap();
         assert_eq!(row.error(1, "bad").to_string(), "lines.csv:3:2: bad");
-        // Far into a long CRLF file (the reader keeps only its last bytes).
-        let long: String = std::iter::once("t,v\r\n".to_string())
-            .chain((0..20_000).map(|k| format!("{k},{k}\r\n")))
-            .collect();
-        let lines = lines_of(&long);
-        assert_eq!(lines.len(), 20_000);
-        assert!(lines.iter().enumerate().all(|(k, line)| *line == k + 2));
-        // And far into a long file whose lines end in a lone '\r', with a ragged row at its end.
-        let long: String = std::iter::once("t,v\r".to_string())
-            .chain((0..20_000).map(|k| format!("{k},{k}\r")))
-            .collect();
-        let lines = lines_of(&long);
-        assert_eq!(lines.len(), 20_000);
-        assert!(lines.iter().enumerate().all(|(k, line)| *line == k + 2));
-        let ragged = CsvRows::new(path, format!("{long}\r5\r").as_bytes())
-            .and_then(|mut rows| {
-                while rows.next_row()?.is_some() {}
-                Ok(())
-            })
-            .unwrap_err();
-        assert_eq!(
-            ragged.to_string(),
-            "lines.csv:20003:1: ragged row: 1 fields where the header has 2"
-        );
+        // Far into a long file (the reader keeps only its last bytes), its lines ending in
+        // "\r\n" or in a lone '\r', and a ragged row after a blank line at its end.
+        for end in ["\r\n", "\r"] {
+            let long: String = std::iter::once(format!("t,v{end}"))
+                .chain((0..20_000).map(|k| format!("{k},{k}{end}")))
+                .collect();
+            let lines = lines_of(&long);
+            assert_eq!(lines.len(), 20_000);
+            assert!(lines.iter().enumerate().all(|(k, line)| *line == k + 2));
+            let ragged = CsvRows::new(path, format!("{long}{end}5{end}").as_bytes())
+                .and_then(|mut rows| {
+                    while rows.next_row()?.is_some() {}
+                    Ok(())
+                })
+                .unwrap_err();
+            assert_eq!(
+                ragged.to_string(),
+                "lines.csv:20003:1: ragged row: 1 fields where the header has 2",
+                "{end:?}"
+            );
+        }
     }
 
     /// `Recent` keeps the last RECENT_BYTES bytes it read, whatever the sizes of the reads
