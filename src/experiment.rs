@@ -134,26 +134,21 @@ struct Recent<R> {
     ring: Box<[u8]>,
     /// Bytes handed on so far.
     end: u64,
-    /// The lone '\r's (not followed by '\n') among the bytes handed on, but for a '\r' that is
-    /// the last of them (what follows it is not read yet).
-    lone_returns: u64,
-    /// Where the lone '\r's among the kept bytes are, in order.
+    /// Where the lone '\r's (not followed by '\n') among the kept bytes are, in order; a '\r'
+    /// that is the last byte handed on is not among them until what follows it is read.
     lone_at: VecDeque<u64>,
-}
-
-/// Whether `byte` ends a line on its own, followed by `next`: a '\r' not followed by '\n'.
-fn lone_return(byte: u8, next: u8) -> bool {
-    byte == b'\r' && next != b'\n'
+    /// The lone '\r's before the kept bytes (dropped from `lone_at`).
+    lone_dropped: u64,
 }
 
 impl<R: Read> Read for Recent<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
         let read = &buf[..n];
-        let before = self.lone_at.len();
         // A '\r' that ended the last read is lone unless this one starts with '\n'.
         if let (Some(&first), Some(last)) = (read.first(), self.end.checked_sub(1))
-            && lone_return(self.ring[last as usize % RECENT_BYTES], first)
+            && self.ring[last as usize % RECENT_BYTES] == b'\r'
+            && first != b'\n'
         {
             self.lone_at.push_back(last);
         }
@@ -161,7 +156,6 @@ impl<R: Read> Read for Recent<R> {
         let lone = memchr::memchr_iter(b'\r', read)
             .filter(|&i| read.get(i + 1).is_some_and(|&next| next != b'\n'));
         self.lone_at.extend(lone.map(|i| end + i as u64));
-        self.lone_returns += (self.lone_at.len() - before) as u64;
         // Only the last RECENT_BYTES of what was read can stay.
         let kept = &read[n.saturating_sub(RECENT_BYTES)..];
         let start = (self.end + (n - kept.len()) as u64) as usize % RECENT_BYTES;
@@ -172,6 +166,7 @@ impl<R: Read> Read for Recent<R> {
         let oldest = self.end.saturating_sub(RECENT_BYTES as u64);
         while self.lone_at.front().is_some_and(|&at| at < oldest) {
             self.lone_at.pop_front();
+            self.lone_dropped += 1;
         }
         Ok(n)
     }
@@ -183,8 +178,8 @@ impl<R> Recent<R> {
             inner,
             ring: vec![0; RECENT_BYTES].into_boxed_slice(),
             end: 0,
-            lone_returns: 0,
             lone_at: VecDeque::new(),
+            lone_dropped: 0,
         }
     }
 
@@ -194,15 +189,15 @@ impl<R> Recent<R> {
     /// the run counts nothing and the lone '\r's are those read so far.
     fn lines_left_out(&self, offset: u64) -> usize {
         if offset + (RECENT_BYTES as u64) < self.end {
-            return self.lone_returns as usize;
+            return self.lone_dropped as usize + self.lone_at.len();
         }
         let byte = |i: u64| self.ring[i as usize % RECENT_BYTES];
         let run = (offset..self.end).take_while(|&i| matches!(byte(i), b'\r' | b'\n'));
         let newlines = run.clone().filter(|&i| byte(i) == b'\n').count();
         let row = offset + run.count() as u64;
-        // The lone '\r's from the row's first byte on are all still kept.
-        let after = self.lone_at.len() - self.lone_at.partition_point(|&at| at < row);
-        newlines + (self.lone_returns as usize - after)
+        // The row's first byte is kept, so every lone '\r' that is not is before it.
+        let kept_before = self.lone_at.partition_point(|&at| at < row);
+        newlines + self.lone_dropped as usize + kept_before
     }
 }
 
