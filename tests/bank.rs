@@ -3,7 +3,7 @@
 //! Every record here is simulated from its scenario (exact motion, seeded noise of 0.2 µA), so the
 //! truth is known exactly; the oracle is that truth.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

@@ -8,7 +8,7 @@
 //! perturbation; L = 1: 11.6 %. Cube as its dipole-equivalent sphere (a = 0.6389 L): L = 8:
 //! 6.6 %, L = 1: 16.1 %.
 
-mod common;
+use crate::common;
 
 use common::{default_currents, shared};
 use elocate::experiment::read_experiment;

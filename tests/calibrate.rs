@@ -2,7 +2,7 @@
 //! object. The oracle is the simulator: records are written through receivers of known gains with
 //! seeded noise of known σ, and the free-water record holds its sphere 100 m away.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

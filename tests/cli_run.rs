@@ -2,7 +2,7 @@
 //! interface scripts read), several scenarios in parallel into their own folders, `--smooth`,
 //! and the default output folder.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

@@ -2,7 +2,7 @@
 //! message naming the file, line and column, and the rule broken. Failed runs leave earlier
 //! outputs untouched.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

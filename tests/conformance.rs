@@ -1,7 +1,7 @@
 //! The 13 conformance geometries of `tests/data/measurement.json` (copied from
 //! ../shared/conformance): resistance matrices and currents to 1e-9 relative.
 
-mod common;
+use crate::common;
 
 use common::{Geometry, evaluate, repo};
 use elocate::model::{Corner, Electrode, ObjectConductivity};

@@ -3,7 +3,7 @@
 //! κ_l against the conductivity form of SPEC §2, and simulated records of a perfect conductor
 //! (χ = 1) and an insulator (χ = −½), reconstructed without telling the filter which.
 
-mod common;
+use crate::common;
 
 use common::repo;
 use elocate::model::{MeasurementModel, ObjectConductivity, Probe, Sphere, World};

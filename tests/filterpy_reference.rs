@@ -6,7 +6,7 @@
 //! standard deviation; measured: 2.9e-4 of it (the bound leaves a margin of about 2.75×). The
 //! corner scene is checked the same way against `tools/filterpy_corner.py`.
 
-mod common;
+use crate::common;
 
 use common::repo;
 use elocate::pipeline::load_experiment;

@@ -2,7 +2,7 @@
 //! with the receivers that are present, and a row with none only predicts. The oracle is the
 //! Kalman filter of the present channels alone on a linear model.
 
-mod common;
+use crate::common;
 
 use approx::assert_relative_eq;
 use assert_cmd::Command;

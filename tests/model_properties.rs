@@ -2,7 +2,7 @@
 //! (reciprocity), the far field, the signs Rayleigh's monotonicity law gives, the dipole limit,
 //! convergence of the multipole series, and mirror symmetry.
 
-mod common;
+use crate::common;
 
 use approx::assert_relative_eq;
 use common::{Geometry, default_currents, default_electrodes, evaluate};

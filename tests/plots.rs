@@ -1,6 +1,6 @@
 //! The SVG figures of `--plots`: written by the CLI, and holding the expected series.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

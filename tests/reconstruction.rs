@@ -3,7 +3,7 @@
 //! same scenarios, and on the boundary-element recordings of ../shared/bem with seeded noise.
 //! The figures each assertion's tolerance was derived from are written beside it.
 
-mod common;
+use crate::common;
 
 use common::{repo, shared};
 use elocate::experiment::Experiment;

@@ -1,7 +1,7 @@
 //! The Rerun recording, read back through a memory sink: entity paths, one row per input row for
 //! every time series on timeline `time`, and values equal to the run's records.
 
-mod common;
+use crate::common;
 
 use common::repo;
 use elocate::output::recording::{log_run, write_recording};

@@ -4,7 +4,7 @@
 //! closed-form arcs, and central differences of a different step; the χ² distribution of the
 //! NEES over seeds; and the boundary-element recording.
 
-mod common;
+use crate::common;
 
 use common::{repo, shared};
 use elocate::experiment::Experiment;

@@ -1,7 +1,7 @@
 //! Regression on reference runs: the three paper scenarios, run again, against the committed
 //! estimates in fixtures/reference/ (provenance in its README), through `elocate compare`.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

@@ -7,7 +7,7 @@
 //! 64 cases per property keep the file to a few seconds in a debug build; set ROBUSTNESS_CASES
 //! for a longer hunt.
 
-mod common;
+use crate::common;
 
 use common::repo;
 use elocate::experiment::parse_experiment;

@@ -2,7 +2,7 @@
 //! the filter's systems use, its world is what the systems observe, and its drawn geometry of a
 //! known state has the expected numbers.
 
-mod common;
+use crate::common;
 
 use common::repo;
 use elocate::model::{Corner, MeasurementModel, World};

@@ -1,7 +1,7 @@
 //! `elocate simulate`: the motion along a turning path against closed-form arcs, the segment
 //! controls of each row, noise-free currents equal to the model, and reproducibility by seed.
 
-mod common;
+use crate::common;
 
 use approx::assert_relative_eq;
 use assert_cmd::Command;

@@ -3,7 +3,7 @@
 //! correct across θ = ±π (the oracle is rotational symmetry: the same record turned by π never
 //! crosses the cut), and fed exactly the prior the filter used.
 
-mod common;
+use crate::common;
 
 use approx::assert_relative_eq;
 use common::systems::{Linear, Rotating, observation, transition};

@@ -6,7 +6,7 @@
 //! (`estimates_csv`, `run_summary`): byte for byte for the CSVs, number for number for
 //! `summary.json`.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

@@ -1,7 +1,7 @@
 //! `elocate sweep`: cartesian grids, ranges, seeds and CSV batches; a deterministic row order
 //! independent of `--jobs`; shards that together give the full table; failed runs as rows.
 
-mod common;
+use crate::common;
 
 use assert_cmd::Command;
 use common::repo;

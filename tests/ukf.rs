@@ -1,7 +1,7 @@
 //! The generic UKF: equality with the Kalman filter on a linear-Gaussian model, the angle wrap,
 //! projections and their count, and repair of an indefinite covariance.
 
-mod common;
+use crate::common;
 
 use approx::assert_relative_eq;
 use common::systems::{Linear, Rotating, observation, transition};
