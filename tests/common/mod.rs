@@ -1,6 +1,5 @@
 //! Helpers shared by the integration tests: the conformance file, the default probe and a
 //! dispatcher that evaluates the measurement model for any receiver count.
-#![allow(dead_code)]
 
 pub mod systems;
 
